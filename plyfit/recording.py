@@ -1,0 +1,76 @@
+"""Force-displacement recordings: the plyfit v1 CSV format (read and write).
+
+v1 format (also what ``plyfit simulate`` writes)::
+
+    # plyfit recording v1
+    # material: C/PEEK
+    # sliding_rate_mm_min: 25
+    # temperature_C: 385
+    # normal_pressure_kPa: 15
+    # contact_area_mm2: 2500
+    # interfaces: 2
+    # specimen: PEEK-25-1
+    time_s,displacement_mm,force_N
+    0.0000,0.00000,9.012
+
+Shear stress is tau = F / (interfaces * area), Eq. (12). Simulated files add
+``# synthetic: true`` and may add a ``shear_stress_kPa`` column. Loading of tester
+exports (other column names, units, separators) is in :mod:`plyfit.loaders`.
+"""
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+
+import numpy as np
+
+V1_MAGIC = "# plyfit recording v1"
+
+
+@dataclass
+class Recording:
+    """One measured (or simulated) pull test.
+
+    Arrays: ``time_s`` [s], ``displacement_mm`` [mm], ``shear_stress_kPa`` [kPa] (per
+    interface, Eq. 12) and, where known, ``force_N`` [N]. ``metadata`` holds the header
+    (strings); ``source`` the file name; ``warnings`` what validation noticed.
+    """
+
+    time_s: np.ndarray
+    displacement_mm: np.ndarray
+    shear_stress_kPa: np.ndarray
+    rate_mm_min: float
+    force_N: np.ndarray | None = None
+    metadata: dict = field(default_factory=dict)
+    source: str = "<recording>"
+    warnings: list = field(default_factory=list)
+    sha256: str | None = None
+
+    @property
+    def n_points(self) -> int:
+        return int(self.time_s.size)
+
+    @property
+    def specimen(self) -> str | None:
+        return self.metadata.get("specimen")
+
+
+def format_v1(time_s, displacement_mm, force_N, *, metadata: dict,
+              shear_stress_kPa=None) -> str:
+    """Render a recording in the v1 CSV format. ``metadata`` is written in the given order."""
+    buf = io.StringIO()
+    buf.write(V1_MAGIC + "\n")
+    for k, v in metadata.items():
+        if v is None:
+            continue
+        buf.write(f"# {k}: {v}\n")
+    cols = ["time_s", "displacement_mm", "force_N"]
+    data = [np.asarray(time_s), np.asarray(displacement_mm), np.asarray(force_N)]
+    fmts = ["%.6f", "%.6f", "%.5f"]
+    if shear_stress_kPa is not None:
+        cols.append("shear_stress_kPa")
+        data.append(np.asarray(shear_stress_kPa))
+        fmts.append("%.6f")
+    buf.write(",".join(cols) + "\n")
+    np.savetxt(buf, np.column_stack(data), delimiter=",", fmt=fmts)
+    return buf.getvalue()
