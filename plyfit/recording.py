@@ -74,3 +74,32 @@ def format_v1(time_s, displacement_mm, force_N, *, metadata: dict,
     buf.write(",".join(cols) + "\n")
     np.savetxt(buf, np.column_stack(data), delimiter=",", fmt=fmts)
     return buf.getvalue()
+
+
+def sliding_history_of(rec: "Recording", linear_tol: float = 0.01):
+    """The model's sliding history for a recording.
+
+    When the measured d(t) is a straight line through the origin within ``linear_tol`` of
+    the total displacement (the usual case), the constant nominal rate of the recording is
+    used, so that replicates share one model evaluation. Otherwise the measured d(t) is
+    used as it is (piecewise linear between samples, lightly smoothed to keep the
+    instantaneous V of Eq. 10 free of encoder noise).
+    """
+    from .model import SlidingHistory
+
+    t = np.asarray(rec.time_s, dtype=float)
+    d = np.asarray(rec.displacement_mm, dtype=float)
+    t0, d_end = t[0], d[-1] - d[0]
+    v = rec.rate_mm_min / 60.0
+    dev = np.max(np.abs((d - d[0]) - v * (t - t0)))
+    if d_end > 0 and dev <= linear_tol * d_end:
+        return SlidingHistory.constant(rec.rate_mm_min, v * (t[-1] - t0))
+    # Smooth with a moving average over ~1 % of the points, then thin to <= 400 knots.
+    n = t.size
+    k = max(1, n // 100)
+    if k > 1:
+        kernel = np.ones(k) / k
+        pad = np.concatenate([np.full(k // 2, d[0]), d, np.full(k - 1 - k // 2, d[-1])])
+        d = np.convolve(pad, kernel, mode="valid")
+    idx = np.unique(np.linspace(0, n - 1, min(n, 400)).round().astype(int))
+    return SlidingHistory.from_displacement(t[idx] - t0, d[idx])
