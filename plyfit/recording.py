@@ -45,6 +45,9 @@ class Recording:
     source: str = "<recording>"
     warnings: list = field(default_factory=list)
     sha256: str | None = None
+    # Samples logged before the ply started to move (time re-zeroed at motion start):
+    # {"time_s": array (<= 0), "shear_stress_kPa": array}; None when the file starts moving.
+    pre_motion: dict | None = None
 
     @property
     def n_points(self) -> int:
