@@ -360,9 +360,12 @@ def parse_recording(data: bytes | str, *, source: str = "<recording>", columns=N
                         f"by {100 * mismatch:.0f} %")
     start = float(np.median(pre["shear_stress_kPa"])) if pre is not None else float(s_m[0])
     peak = float(np.max(stress))
-    if peak > 0 and start > 0.1 * peak:
-        warnings.append(f"pre-load: the stress at the start is {start:.3g} kPa "
-                        f"({100 * start / peak:.0f} % of the maximum)")
+    # The model starts at tau_y (Eq. 5); anything above it before sliding is a pre-load.
+    tau_y = card.material.tau_y_Pa * 1e-3 if card is not None else 0.0
+    if peak > 0 and start - tau_y > 0.1 * peak:
+        ref = f" (card tau_y = {tau_y:.3g} kPa)" if card is not None else ""
+        warnings.append(f"pre-load: the stress at the start is {start:.3g} kPa{ref}, "
+                        f"{100 * start / peak:.0f} % of the maximum")
     for role in roles:
         if roles[role][2]:
             warnings.append(roles[role][2])
