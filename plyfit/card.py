@@ -177,7 +177,12 @@ def parse_card(text: str, *, source: str = "<card>", base_dir: Path | None = Non
     lines = _line_map(text)
 
     def err(key, msg):
-        return CardError(msg, source=source, line=lines.get(key), key=key)
+        # A missing key has no line of its own: point at its parent mapping.
+        k, line = key, None
+        while k and line is None:
+            line = lines.get(k)
+            k = k.rpartition(".")[0]
+        return CardError(msg, source=source, line=line, key=key)
 
     _check_schema(raw, SCHEMA, "", err)
 

@@ -29,6 +29,16 @@ def write_atomic(path: str | os.PathLike, data: str | bytes) -> None:
         raise
 
 
+def _writable(path: Path) -> bool:
+    """Writable by access rights *and* by its permission bits: a folder whose write bits are
+    all cleared is treated as read-only even for root, as its owner intended."""
+    try:
+        mode = path.stat().st_mode
+    except OSError:
+        return False
+    return os.access(path, os.W_OK) and bool(mode & 0o222)
+
+
 class OutputDir:
     """Context manager: ``with OutputDir(path, force) as d: (d / "x.csv").write_text(...)``."""
 
@@ -47,8 +57,9 @@ class OutputDir:
         parent = t.resolve().parent
         if not parent.exists():
             raise UsageError(f"parent folder {parent} does not exist", source=str(t))
-        if not os.access(parent, os.W_OK) or (t.exists() and not os.access(t, os.W_OK)):
-            raise UsageError("output location is not writable", source=str(t))
+        for place in ([parent] + ([t] if t.exists() else [])):
+            if not _writable(place):
+                raise UsageError(f"output location {place} is read-only", source=str(t))
 
     def __enter__(self) -> Path:
         self.check()
