@@ -156,13 +156,19 @@ def parse_interlayer_text(text: str, source: str = "<interlayer>") -> Interlayer
     return Interlayer(np.array(h) * 1e-6, np.array(w))
 
 
-def interlayer_to_csv(inter: Interlayer, header_lines: list[str] | None = None) -> str:
+def interlayer_to_csv(inter: Interlayer, header_lines: list[str] | None = None, *,
+                      digits: int = 6) -> str:
+    """CSV text of ``inter`` (``h_um,weight``), each header line as a ``#`` comment.
+
+    ``digits`` significant digits per value (6 for generated files; more where a reload must
+    keep the compression's exact area or <1/h>, as `plyfit interlayer compress` does).
+    """
     buf = io.StringIO()
     for line in header_lines or []:
         buf.write(f"# {line}\n")
     buf.write("h_um,weight\n")
     for h, w in zip(inter.h_um, inter.weight):
-        buf.write(f"{h:.6g},{w:.6g}\n")
+        buf.write(f"{h:.{digits}g},{w:.{digits}g}\n")
     return buf.getvalue()
 
 
