@@ -90,6 +90,26 @@ class ModelOptions:
     steps_per_mm, kinetic_steps, min_steps, max_steps: the step rule, see
         :func:`number_of_steps`. ``max_steps`` caps extreme kinetics (k dt >> 1 is
         still stable and exact for frozen rates, only the fast transient is coarse).
+
+    Extensions beyond the paper, used by ``plyfit diagnose`` (the defaults switch them
+    off and reproduce the paper's model bit for bit):
+
+    forced_rate_per_s: k_f, stress-activated (forced) disentanglement: in every segment
+        k_d gains k_f * max(0, tau_12/tau_c2 - 1), the relative overshoot of the local
+        stress above tau_c2 (chain pull-out when slip lags behind the loading), Eq. (7)
+        extended; k_c = kc_ratio * k_d includes it.
+    branch2_fraction: beta in [0, 1): fraction of the excess shear rate
+        max(0, gdot_n - gdot_c) that fully developed slip does not relieve, i.e. the
+        true shear rate of Eq. (1) becomes gdot_n - (1 - beta) Z^s max(0, gdot_n - gdot_c);
+        the long-time wall stress then rises above tau_c2 with the rate (second stable
+        branch of Fig. 2).
+    thinning_rate_per_s: kappa, squeeze flow of the interlayer during the test:
+        h(t) = h0 / sqrt(1 + 2 kappa t) (Stefan's law for a film under constant pressure;
+        dh/dt = -kappa h0 at the start), with t the time since the start of sliding.
+    rig_compliance_mm_per_kPa: C, a load train in series with the interface: the plies
+        move d_int = d - C (tau - tau_y) where d is the recorded (actuator) displacement,
+        so V_int = V - C d(tau_avg)/dt. Solved per step with the balance linearised
+        about the step's start (first order in the step; see tests/test_diagnose_model_hooks.py).
     """
 
     slip_onset: str = "stress"
@@ -100,10 +120,20 @@ class ModelOptions:
     kinetic_steps: float = 10.0  # steps per fastest kinetic/relaxation time scale
     min_steps: int = 200
     max_steps: int = 20_000
+    forced_rate_per_s: float = 0.0
+    branch2_fraction: float = 0.0
+    thinning_rate_per_s: float = 0.0
+    rig_compliance_mm_per_kPa: float = 0.0
 
     def __post_init__(self):
         if self.slip_onset not in SLIP_ONSETS:
             raise UsageError(f"slip_onset must be one of {SLIP_ONSETS}, got {self.slip_onset!r}")
+        for name in ("forced_rate_per_s", "thinning_rate_per_s", "rig_compliance_mm_per_kPa"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise UsageError(f"{name} must be a finite number >= 0, got {v}")
+        if not (0.0 <= self.branch2_fraction < 1.0):
+            raise UsageError(f"branch2_fraction must be in [0, 1), got {self.branch2_fraction}")
 
 
 @dataclass(frozen=True)
@@ -232,6 +262,8 @@ def number_of_steps(material: Material, params: Parameters, histories: Sequence[
     lam0 = material.viscosity.eta0_Pa_s / params.G_Pa
     for hist in histories:
         kmax = float(k_max_per_s(params.k_min_per_s, params.a, params.m, hist.max_rate_mm_s))
+        if options.forced_rate_per_s:
+            kmax += options.forced_rate_per_s
         kmax *= max(1.0, options.kc_ratio)
         tau_r = min(1.0 / max(kmax, 1e-300), lam0)
         n_r = max(hist.total_displacement_mm * options.steps_per_mm,
@@ -274,26 +306,54 @@ def integrate(material: Material, params: Parameters, interlayer: Interlayer,
     carry = np.zeros(shape)
     immediate = options.slip_onset == "immediate"
     on = np.full(shape, immediate)
-    # Segments that can never slip (V_s,inf = 0 at the fastest rate) need no kinetics.
+    # Extensions (ModelOptions docstring); all off by default, and then the loop below is
+    # exactly the paper's model.
+    k_f = float(options.forced_rate_per_s)
+    relief = 1.0 - float(options.branch2_fraction)         # share of the excess rate slip relieves
+    thin = float(options.thinning_rate_per_s)
+    compliance = float(options.rig_compliance_mm_per_kPa) * 1e-6   # m per Pa
+    if thin:
+        # gdot_n = V/h(t) with h(t) = h0/sqrt(1 + 2 kappa t), t at the step midpoint.
+        g_fac = np.sqrt(1.0 + 2.0 * thin * (t_grid[:, :-1] + 0.5 * dt))            # (R, N)
+        h_eff = h / g_fac[:, :1]
+    else:
+        h_eff = h
+    v_int = v_mid_m_s[:, :1].copy()                        # interface velocity (rig compliance)
     stress_out = np.empty((n_curves, N + 1))
     stress_out[:, 0] = tau @ w
     if record_states:
         rec = {k: np.empty((n_curves, N + 1, n_seg)) for k in ("Za", "Zd", "Zs", "Vs_over_V", "tau12_Pa")}
-        _record(rec, 0, za, zd, zs, tau, v_mid_m_s[:, :1] / h, gdot_c)
+        _record(rec, 0, za, zd, zs, tau, v_mid_m_s[:, :1] / h_eff, gdot_c, relief)
 
     with np.errstate(over="ignore", under="ignore", invalid="ignore", divide="ignore"):
         for n in range(N):
-            gdot_n = v_mid_m_s[:, n:n + 1] / h                                      # (R, S)
+            if compliance:
+                v_int = _interface_velocity(v_mid_m_s[:, n:n + 1], v_int, tau, zs * relief, h,
+                                            g_fac[:, n:n + 1] if thin else 1.0, w, dt, G,
+                                            compliance, gdot_c, eta0, tau_star, expo)
+                kmax_n = k_max_per_s(params.k_min_per_s, params.a, params.m, v_int * 1e3)
+                gdot_n = v_int / h
+            else:
+                kmax_n = kmax_mid[:, n:n + 1]
+                gdot_n = v_mid_m_s[:, n:n + 1] / h                                  # (R, S)
+            if thin:
+                gdot_n = gdot_n * g_fac[:, n:n + 1]
             # Kinetics, Eq. (6)-(7), rates frozen at the extrapolated midpoint Z^a.
             za_mid = np.clip(1.5 * za - 0.5 * za_prev, 0.0, 1.0)
-            kd, ke, kc = rates(za_mid, params.k_min_per_s, kmax_mid[:, n:n + 1], options.kc_ratio)
+            kd, ke, kc = rates(za_mid, params.k_min_per_s, kmax_n, options.kc_ratio)
+            if k_f:
+                kd = kd + k_f * np.maximum(tau / tau_c2 - 1.0, 0.0)
+                kc = options.kc_ratio * kd
             step = (dt if immediate else np.where(on, dt, 0.0)) + carry
             za_prev = za
             za, zd = exponential_step(za, zd, kd, ke, kc, step)
             zs_new = 1.0 - za - zd
             carry[:] = 0.0
             # White-Metzner, Eq. (4): exact exponential update, coefficients at the midpoint.
-            gt = true_shear_rate(gdot_n, gdot_c, 0.5 * (zs + zs_new))
+            if relief != 1.0:
+                gt = true_shear_rate(gdot_n, gdot_c, 0.5 * (zs + zs_new) * relief)
+            else:
+                gt = true_shear_rate(gdot_n, gdot_c, 0.5 * (zs + zs_new))
             eta = eta0 / (1.0 + (eta0 * gt / tau_star) ** expo)
             tau_eq = eta * gt
             tau_new = tau_eq + (tau - tau_eq) * np.exp(-dt * G / eta)
@@ -307,7 +367,7 @@ def integrate(material: Material, params: Parameters, interlayer: Interlayer,
             zs = zs_new
             stress_out[:, n + 1] = tau @ w
             if record_states:
-                _record(rec, n + 1, za, zd, zs, tau, gdot_n, gdot_c)
+                _record(rec, n + 1, za, zd, zs, tau, gdot_n, gdot_c, relief)
     stress_out += material.tau_y_Pa
     if not np.all(np.isfinite(stress_out)):
         raise ComputationError(f"the model produced non-finite stresses for parameters {params.as_dict()}")
@@ -320,7 +380,7 @@ def integrate(material: Material, params: Parameters, interlayer: Interlayer,
     return out
 
 
-def _record(rec, n, za, zd, zs, tau, gdot_n, gdot_c):
+def _record(rec, n, za, zd, zs, tau, gdot_n, gdot_c, relief=1.0):
     rec["Za"][:, n] = za
     rec["Zd"][:, n] = zd
     rec["Zs"][:, n] = zs
@@ -328,7 +388,35 @@ def _record(rec, n, za, zd, zs, tau, gdot_n, gdot_c):
     # V_s/V = Z^s V_s,inf/V = Z^s max(0, gdot_n - gdot_c) / (2 gdot_n), Eqs. (1), (8).
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(gdot_n > 0, np.maximum(gdot_n - gdot_c, 0.0) / (2.0 * gdot_n), 0.0)
+    if relief != 1.0:
+        ratio = ratio * relief
     rec["Vs_over_V"][:, n] = zs * ratio
+
+
+def _interface_velocity(v_act, v_prev, tau, zs_relieved, h, g_fac, w, dt, G, compliance,
+                        gdot_c, eta0, tau_star, expo):
+    """Sliding velocity of the plies [m/s] with a compliant load train in series (R, 1).
+
+    Over a step, Eq. (4) in segment j gives tau_j' = eta_j gt_j (1 - E_j) + tau_j E_j with
+    E_j = exp(-dt G/eta_j) and gt_j = a_j v + b_j linear in the interface velocity v
+    (Eq. 1 with Eq. 8: a_j = (1 - Z^s_j [gdot_n > gdot_c]) / h_j, b_j = Z^s_j gdot_c [..]),
+    so the average stress is S' = P v + Q. The spring in series gives
+    v = V - C (S' - S)/dt, hence v = (V - C (Q - S)/dt) / (1 + C P/dt). eta_j and the
+    slip switch are taken at the previous step's velocity (first order in dt).
+    """
+    gn = v_prev / h * g_fac
+    slipping = gn > gdot_c
+    a = (1.0 - np.where(slipping, zs_relieved, 0.0)) * g_fac / h
+    b = np.where(slipping, zs_relieved * gdot_c, 0.0)
+    gt = a * v_prev + b
+    eta = eta0 / (1.0 + (eta0 * gt / tau_star) ** expo)
+    e = np.exp(-dt * G / eta)
+    p = (eta * (1.0 - e) * a) @ w
+    q = (eta * (1.0 - e) * b + tau * e) @ w
+    s = tau @ w
+    d = dt[:, 0]
+    v = (v_act[:, 0] - compliance * (q - s) / d) / (1.0 + compliance * p / d)
+    return np.maximum(v, 0.0)[:, None]
 
 
 def _check_parameters(p: Parameters) -> None:
