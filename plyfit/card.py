@@ -168,7 +168,7 @@ def parse_card(text: str, *, source: str = "<card>", base_dir: Path | None = Non
         mark = getattr(exc, "problem_mark", None)
         line = mark.line + 1 if mark is not None else None
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        if "\t" in text and "tab" in str(exc).lower():
+        if "\t" in text and ("tab" in str(exc).lower() or "\\t" in str(exc)):
             problem = "tab characters are not allowed for indentation in YAML; use spaces"
         raise CardError(f"invalid YAML: {problem}", source=source, line=line) from None
     if not isinstance(raw, dict):

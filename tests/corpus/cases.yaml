@@ -1,0 +1,51 @@
+# Malformed (and a few odd but acceptable) inputs, each with the exit code and a fragment of
+# the one-line message plyfit must give. {c} = this folder, {tmp} = a fresh temporary folder,
+# {card} = a valid card. Recordings go through `plyfit fit`, cards through `plyfit simulate`.
+# A fit stops at loading for every malformed recording, so these cases are fast.
+- {id: empty file, args: [fit, "{card}", "{c}/empty.csv"], exit: 2, message: "the file is empty"}
+- {id: header only, args: [fit, "{card}", "{c}/header_only.csv"], exit: 2, message: "header only"}
+- {id: only comments, args: [fit, "{card}", "{c}/only_comments.csv"], exit: 2, message: "no column header"}
+- {id: wrong delimiter, args: [fit, "{card}", "{c}/wrong_delimiter.csv"], exit: 2, message: "could not split the header"}
+- {id: decimal commas without semicolons, args: [fit, "{card}", "{c}/decimal_commas_no_semicolon.csv"], exit: 2, message: "decimal commas need ';'"}
+- {id: text in a numeric column, args: [fit, "{card}", "{c}/text_in_numeric.csv"], exit: 2, message: "'abc' is not a number"}
+- {id: NaN, args: [fit, "{card}", "{c}/nan_value.csv"], exit: 2, message: "not finite"}
+- {id: inf, args: [fit, "{card}", "{c}/inf_value.csv"], exit: 2, message: "not finite"}
+- {id: time decreasing, args: [fit, "{card}", "{c}/time_decreasing.csv"], exit: 2, message: "time decreases"}
+- {id: duplicate time stamps, args: [fit, "{card}", "{c}/duplicate_time.csv"], exit: 2, message: "duplicate time stamp"}
+- {id: displacement backwards, args: [fit, "{card}", "{c}/displacement_backwards.csv"], exit: 2, message: "displacement runs backwards"}
+- {id: negative rate, args: [fit, "{card}", "{c}/negative_rate.csv"], exit: 2, message: "sliding rate must be > 0"}
+- {id: zero rate, args: [fit, "{card}", "{c}/zero_rate.csv"], exit: 2, message: "sliding rate must be > 0"}
+- {id: negative --rate option, args: [fit, "{card}", "{c}/good.csv", --rate, "-5"], exit: 2, message: "sliding rate must be > 0"}
+- {id: rate in header contradicting the data, args: [fit, "{card}", "{c}/rate_contradicts_data.csv"], exit: 2, message: "contradicts the data"}
+- {id: unparsable rate header, args: [fit, "{card}", "{c}/bad_rate_header.csv"], exit: 2, message: "is not a rate"}
+- {id: missing force column, args: [fit, "{card}", "{c}/missing_force_column.csv"], exit: 2, message: "missing column(s): force or shear stress"}
+- {id: force in kN without a unit, args: [fit, "{card}", "{c}/force_kn_without_unit.csv"], exit: 2, message: "has no unit"}
+- {id: zero contact area, args: [fit, "{card}", "{c}/zero_contact_area.csv"], exit: 2, message: "contact_area_mm2 must be > 0"}
+- {id: negative interfaces, args: [fit, "{card}", "{c}/negative_interfaces.csv"], exit: 2, message: "interfaces must be an integer >= 1"}
+- {id: unknown unit, args: [fit, "{card}", "{c}/unknown_unit.csv"], exit: 2, message: "unknown force unit"}
+- {id: too few points, args: [fit, "{card}", "{c}/too_few_points.csv"], exit: 2, message: "at least 20"}
+- {id: ragged row, args: [fit, "{card}", "{c}/ragged_row.csv"], exit: 2, message: "fields"}
+- {id: numbers instead of a header, args: [fit, "{card}", "{c}/numbers_as_header.csv"], exit: 2, message: "expected a header"}
+- {id: displacement never changes, args: [fit, "{card}", "{c}/constant_displacement.csv"], exit: 2, message: "displacement never changes"}
+- {id: binary garbage, args: [fit, "{card}", "{c}/binary_garbage.csv"], exit: 2, message: "not a text file"}
+- {id: latin-1 file, args: [fit, "{card}", "{c}/latin1_header.csv"], exit: 2, message: "not UTF-8 text"}
+- {id: missing recording, args: [fit, "{card}", "{c}/does_not_exist.csv"], exit: 2, message: "recording file not found"}
+- {id: a folder as recording, args: [fit, "{card}", "{c}"], exit: 2, message: "is a directory"}
+- {id: YAML with tabs, args: [simulate, "{c}/card_tabs.yaml", -r, "5"], exit: 2, message: "tab characters"}
+- {id: YAML wrong type, args: [simulate, "{c}/card_wrong_type.yaml", -r, "5"], exit: 2, message: "parameters.G_Pa: expected a number"}
+- {id: YAML unknown key, args: [simulate, "{c}/card_unknown_key.yaml", -r, "5"], exit: 2, message: "did you mean 'viscosity'"}
+- {id: missing interlayer file, args: [simulate, "{c}/card_missing_interlayer.yaml", -r, "5"], exit: 2, message: "interlayer file not found"}
+- {id: h <= 0 in the interlayer file, args: [simulate, "{c}/card_h_nonpositive.yaml", -r, "5"], exit: 2, message: "h_um must be a finite number > 0"}
+- {id: n > 1, args: [simulate, "{c}/card_n_gt_1.yaml", -r, "5"], exit: 2, message: "viscosity.n: power-law index n must be in (0, 1]"}
+- {id: negative viscosity, args: [simulate, "{c}/card_negative_viscosity.yaml", -r, "5"], exit: 2, message: "viscosity.eta0_Pa_s: must be a finite number > 0"}
+- {id: empty card, args: [simulate, "{c}/card_empty.yaml", -r, "5"], exit: 2, message: "expected a YAML mapping"}
+- {id: card is a list, args: [simulate, "{c}/card_list.yaml", -r, "5"], exit: 2, message: "expected a YAML mapping"}
+- {id: card missing parameters, args: [simulate, "{c}/card_missing_parameters.yaml", -r, "5"], exit: 2, message: "parameters: missing required key"}
+- {id: binary interlayer file, args: [simulate, "{c}/card_binary_interlayer.yaml", -r, "5"], exit: 2, message: "cannot read interlayer file"}
+- {id: zero contact area in card, args: [simulate, "{c}/card_zero_area.yaml", -r, "5"], exit: 2, message: "test.contact_area_mm2"}
+- {id: broken YAML, args: [simulate, "{c}/card_bad_yaml.yaml", -r, "5"], exit: 2, message: "invalid YAML"}
+- {id: negative yield stress, args: [simulate, "{c}/card_negative_tau_y.yaml", -r, "5"], exit: 2, message: "tau_y_Pa"}
+- {id: missing card, args: [simulate, "{c}/no_card.yaml", -r, "5"], exit: 2, message: "card file not found"}
+- {id: unknown option, args: [simulate, "{card}", --frobnicate], exit: 2, message: "No such option"}
+- {id: bad --free name, args: [fit, "{card}", "{c}/good.csv", --free, "G,q"], exit: 2, message: "q"}
+- {id: bad --columns role, args: [fit, "{card}", "{c}/good.csv", --columns, "speed=x"], exit: 2, message: "unknown role"}
