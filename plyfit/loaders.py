@@ -235,20 +235,30 @@ def parse_recording(data: bytes | str, *, source: str = "<recording>", columns=N
                                  source=source, line=data_rows[bad][0])
     line_no = np.array([n for n, _ in data_rows])
     block = "\n".join(ln for _, ln in data_rows)
+    fast = None
+    try:  # fast path: every cell a plain number (what testers write); errors are located below
+        fast = pd.read_csv(io.StringIO(block), sep=sep, header=None, decimal=decimal, dtype=float,
+                           skipinitialspace=True, engine="c", na_filter=False).to_numpy()
+        if fast.shape[1] != len(names) or not np.all(np.isfinite(fast)):
+            fast = None
+    except (ValueError, pd.errors.ParserError):
+        fast = None
     try:
-        frame = pd.read_csv(io.StringIO(block), sep=sep, header=None, decimal=decimal,
+        frame = None if fast is not None else pd.read_csv(io.StringIO(block), sep=sep, header=None, decimal=decimal,
                             dtype=str, skipinitialspace=True, engine="c", na_filter=False)
     except pd.errors.ParserError as exc:
         m = re.search(r"line (\d+)", str(exc))
         line = int(line_no[int(m.group(1)) - 1]) if m and int(m.group(1)) - 1 < line_no.size else None
         raise RecordingError(f"rows do not all have {len(names)} fields", source=source,
                              line=line) from None
-    if frame.shape[1] != len(names):
+    if frame is not None and frame.shape[1] != len(names):
         raise RecordingError(f"expected {len(names)} fields per row, found {frame.shape[1]}",
                              source=source, line=int(line_no[0]))
 
     def column(role):
         idx, factor, _ = roles[role]
+        if fast is not None:
+            return fast[:, idx] * factor, idx
         col = frame.iloc[:, idx].str.strip()
         if decimal == ",":
             col = col.str.replace(",", ".", regex=False)
