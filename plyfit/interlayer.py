@@ -247,7 +247,7 @@ def generate_interlayer(*, fibre_radius_um: float = 3.5, fibre_volume_fraction: 
     ``configs/*_interlayer.csv`` were made with it (``scripts/make_configs_interlayer.py``).
     It draws an independent lateral phase for every row (so the rows lose the hexagonal
     registry and deeper rows no longer close the gaps of the row above) and does not keep
-    fibres from overlapping (about a third of the fibres intersect a neighbour). Its h(x) is
+    fibres from overlapping (about half of the fibres intersect a neighbour). Its h(x) is
     thicker on average (mean about 6.7 um, maximum about 30 um) with similar thin regions.
 
     All draws come from ``numpy.random.default_rng(seed)``: same arguments and seed give the
