@@ -117,7 +117,7 @@ class ModelOptions:
     za0: float = 1.0
     resolution: float = 1.0
     steps_per_mm: float = 100.0
-    kinetic_steps: float = 10.0  # steps per fastest kinetic/relaxation time scale
+    kinetic_steps: float = 5.0  # steps per fastest kinetic/relaxation time scale
     min_steps: int = 200
     max_steps: int = 20_000
     forced_rate_per_s: float = 0.0

@@ -56,8 +56,9 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         msg = exc.format_message().replace("\n", " ")
         ctx = getattr(exc, "ctx", None)
-        cmd = f" {ctx.info_name}" if ctx is not None and ctx.info_name not in (None, "plyfit") else ""
-        _say(f"plyfit{cmd}: error: {msg} (see 'plyfit{cmd} --help')")
+        path = getattr(ctx, "command_path", None) if ctx is not None else None
+        cmd = path if path else "plyfit"
+        _say(f"{cmd}: error: {msg} (see '{cmd} --help')")
         return 2
     except BrokenPipeError:  # e.g. `plyfit simulate ... | head`
         sys.stderr.close()
