@@ -1,0 +1,218 @@
+"""Batched model evaluation for the fit: many parameter sets in one call of ``integrate``.
+
+:func:`plyfit.model.integrate` advances all histories of one call in a single vectorised
+time loop (arrays rates x segments); its cost is dominated by the per-step Python overhead,
+not by the number of rows. A finite-difference Jacobian or a Latin-hypercube screen needs
+the same histories at several parameter sets, so :func:`evaluate_jobs` stacks the jobs that
+share material, options and interlayer into one call, with the parameters as (rows, 1)
+columns that broadcast against the (rows, segments) state arrays. Five parameter sets then
+cost about 1.8 single evaluations instead of 5 (``benchmarks/bench_fit.py``).
+
+``integrate`` takes a :class:`~plyfit.model.Parameters` of floats; the stacked columns work
+because Eqs. (4), (7), (10) are applied elementwise. This relies on how ``integrate`` uses
+its parameters, so the first stacked call of a process is checked against a plain call
+(to 1e-9 relative); on any disagreement or error stacking is switched off for the process
+and every job is integrated on its own -- slower, never wrong.
+
+All jobs of one stacked call share one step count: the largest of the jobs'
+:func:`~plyfit.model.number_of_steps`. Finite differences taken inside one call therefore
+see one discretisation, which keeps the Jacobian free of step-count jumps.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Sequence
+
+import numpy as np
+
+from .errors import PlyfitError
+from .interlayer import Interlayer
+from .model import PARAMETER_NAMES, Material, ModelOptions, Parameters, SlidingHistory, Trajectory
+from .model import integrate, number_of_steps
+
+MAX_STACK = 10          # parameter sets per stacked call (beyond this the gain flattens)
+STEP_GROUP_RATIO = 1.5  # jobs whose step counts differ more than this are not stacked
+
+
+@dataclass
+class ModelJob:
+    """What one model evaluation integrates (the inputs of :func:`plyfit.model.integrate`).
+
+    ``index[i]`` is the position in ``histories`` of the history that recording ``i`` of the
+    predictor is compared with (only for the recordings being evaluated). ``extra`` is free
+    for predictors that post-process the output (e.g. an offset effect).
+    """
+
+    material: Material
+    params: Parameters
+    options: ModelOptions
+    interlayer: Interlayer
+    histories: list[SlidingHistory]
+    index: dict[int, int]
+    extra: dict = field(default_factory=dict)
+
+    def replace(self, **changes) -> "ModelJob":
+        return replace(self, **changes)
+
+
+class _Column(np.ndarray):
+    """A (rows, 1) parameter column; comparisons reduce with ``all`` (for the parameter check)."""
+
+    _CMP = (np.less, np.less_equal, np.greater, np.greater_equal, np.equal, np.not_equal)
+
+    def __bool__(self):
+        return bool(np.all(self.view(np.ndarray)))
+
+    def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
+        plain = tuple(x.view(np.ndarray) if isinstance(x, _Column) else x for x in inputs)
+        out = getattr(ufunc, method)(*plain, **kwargs)
+        if ufunc in self._CMP and isinstance(out, np.ndarray):
+            return out.view(_Column)
+        return out  # arithmetic gives plain arrays: no subclass overhead in the time loop
+
+
+class _StackedParameters:
+    """Duck-typed :class:`Parameters` whose fields are (rows, 1) columns."""
+
+    def __init__(self, rows: Sequence[Parameters]):
+        self._first = rows[0]
+        for name in PARAMETER_NAMES:
+            col = np.array([getattr(p, name) for p in rows], dtype=float)[:, None]
+            setattr(self, name, col.view(_Column))
+
+    def as_dict(self) -> dict[str, float]:
+        return self._first.as_dict()
+
+
+_STACKING = {"enabled": True, "checked": False}
+
+
+def stacking_enabled() -> bool:
+    return _STACKING["enabled"]
+
+
+def set_stacking(enabled: bool) -> None:
+    """Switch stacking on or off (tests compare both paths)."""
+    _STACKING["enabled"] = bool(enabled)
+    _STACKING["checked"] = not enabled or _STACKING["checked"]
+
+
+def _valid(p: Parameters) -> bool:
+    v = p.as_array()
+    return bool(np.all(np.isfinite(v)) and p.G_Pa > 0 and p.k_min_per_s >= 0 and p.a >= 0 and p.m >= 0)
+
+
+def _integrate_one(job: ModelJob, n_steps: int | None = None) -> list[Trajectory] | None:
+    if not _valid(job.params):
+        return None
+    try:
+        with np.errstate(all="ignore"):
+            out = integrate(job.material, job.params, job.interlayer, job.histories, job.options,
+                            n_steps=n_steps)
+    except (PlyfitError, FloatingPointError, ValueError, ZeroDivisionError, OverflowError):
+        return None
+    return out
+
+
+def _integrate_stacked(jobs: Sequence[ModelJob], n_steps: int) -> list[list[Trajectory]]:
+    rows, hists = [], []
+    for job in jobs:
+        rows += [job.params] * len(job.histories)
+        hists += list(job.histories)
+    with np.errstate(all="ignore"):
+        trajs = integrate(jobs[0].material, _StackedParameters(rows), jobs[0].interlayer, hists,
+                          jobs[0].options, n_steps=n_steps)
+    out, k = [], 0
+    for job in jobs:
+        out.append(trajs[k:k + len(job.histories)])
+        k += len(job.histories)
+    return out
+
+
+def _self_check(job: ModelJob, n_steps: int) -> bool:
+    """Stacked and plain integration of the same job must agree (see module docstring)."""
+    try:
+        other = job.replace(params=job.params.replace(G_Pa=job.params.G_Pa * 1.01))
+        stacked = _integrate_stacked([other, job], n_steps)[1]
+        plain = integrate(job.material, job.params, job.interlayer, job.histories, job.options,
+                          n_steps=n_steps)
+    except Exception:  # noqa: BLE001 - any failure just disables the optimisation
+        return False
+    for a, b in zip(stacked, plain):
+        scale = max(1.0, float(np.max(np.abs(b.shear_stress_Pa))))
+        if a.shear_stress_Pa.shape != b.shear_stress_Pa.shape or \
+                np.max(np.abs(a.shear_stress_Pa - b.shear_stress_Pa)) > 1e-9 * scale:
+            return False
+    return True
+
+
+def steps_of(job: ModelJob) -> int:
+    return number_of_steps(job.material, job.params, job.histories, job.options)
+
+
+def evaluate_jobs(jobs: Sequence[ModelJob | None], *, common_steps: bool = False,
+                  stats: dict | None = None) -> list[list[Trajectory] | None]:
+    """Integrate every job; ``None`` for a job that is invalid or whose model fails.
+
+    ``common_steps=True`` integrates all jobs with one step count (for finite differences);
+    otherwise jobs are grouped by similar step counts so that one stiff parameter set does
+    not slow down the others. ``stats`` (a dict) is incremented: ``evaluations`` (parameter
+    sets) and ``integrate_calls``.
+    """
+    out: list[list[Trajectory] | None] = [None] * len(jobs)
+    stats = stats if stats is not None else {}
+    stats["evaluations"] = stats.get("evaluations", 0) + sum(j is not None for j in jobs)
+    groups: dict[tuple, list[int]] = {}
+    steps: dict[int, int] = {}
+    for i, job in enumerate(jobs):
+        if job is None or not job.histories or not _valid(job.params):
+            continue
+        try:
+            steps[i] = steps_of(job)
+        except (PlyfitError, FloatingPointError, ValueError, ZeroDivisionError, OverflowError):
+            continue
+        key = (id(job.interlayer), job.material, job.options)
+        groups.setdefault(key, []).append(i)
+    for idx in groups.values():
+        n_common = max(steps[i] for i in idx) if common_steps else None
+        for batch in _batches(idx, steps, common_steps):
+            n = n_common if common_steps else (max(steps[i] for i in batch) if len(batch) > 1 else None)
+            if len(batch) > 1 and _stacking_ok(jobs[batch[0]], n, stats):
+                try:
+                    res = _integrate_stacked([jobs[i] for i in batch], n)
+                    stats["integrate_calls"] = stats.get("integrate_calls", 0) + 1
+                    bad = [k for k, tr in enumerate(res)
+                           if not all(np.all(np.isfinite(t.shear_stress_Pa)) for t in tr)]
+                    if not bad:
+                        for i, tr in zip(batch, res):
+                            out[i] = tr
+                        continue
+                except (PlyfitError, FloatingPointError, ValueError, ZeroDivisionError, OverflowError):
+                    pass  # one job of the batch failed: fall back to one call per job
+            for i in batch:
+                out[i] = _integrate_one(jobs[i], n)
+                stats["integrate_calls"] = stats.get("integrate_calls", 0) + 1
+    return out
+
+
+def _stacking_ok(job: ModelJob, n_steps: int, stats: dict) -> bool:
+    if not _STACKING["enabled"]:
+        return False
+    if not _STACKING["checked"]:
+        _STACKING["checked"] = True
+        _STACKING["enabled"] = _self_check(job, n_steps)
+        stats["integrate_calls"] = stats.get("integrate_calls", 0) + 2
+    return _STACKING["enabled"]
+
+
+def _batches(idx: list[int], steps: dict[int, int], common: bool) -> list[list[int]]:
+    if common:
+        return [idx[k:k + MAX_STACK] for k in range(0, len(idx), MAX_STACK)]
+    order = sorted(idx, key=lambda i: steps[i])
+    batches: list[list[int]] = []
+    for i in order:
+        if batches and len(batches[-1]) < MAX_STACK and steps[i] <= STEP_GROUP_RATIO * steps[batches[-1][0]]:
+            batches[-1].append(i)
+        else:
+            batches.append([i])
+    return batches
