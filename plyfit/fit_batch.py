@@ -84,7 +84,8 @@ class _StackedParameters:
         return self._first.as_dict()
 
 
-_STACKING = {"enabled": True, "checked": False}
+_STACKING: dict = {"enabled": True, "checked": {}}  # checked: {extensions switched on: ok}
+_DEFAULT_OPTIONS = ModelOptions()
 
 
 def stacking_enabled() -> bool:
@@ -92,9 +93,15 @@ def stacking_enabled() -> bool:
 
 
 def set_stacking(enabled: bool) -> None:
-    """Switch stacking on or off (tests compare both paths)."""
+    """Switch stacking on or off for the process (tests compare both paths)."""
     _STACKING["enabled"] = bool(enabled)
-    _STACKING["checked"] = not enabled or _STACKING["checked"]
+
+
+def _extensions(options: ModelOptions) -> tuple:
+    """Which options differ from the defaults (each code path of integrate is checked once)."""
+    return tuple(sorted(k for k, v in vars(options).items()
+                        if k not in ("resolution", "steps_per_mm", "kinetic_steps", "min_steps", "max_steps")
+                        and getattr(_DEFAULT_OPTIONS, k, None) != v))
 
 
 def _valid(p: Parameters) -> bool:
@@ -198,11 +205,11 @@ def evaluate_jobs(jobs: Sequence[ModelJob | None], *, common_steps: bool = False
 def _stacking_ok(job: ModelJob, n_steps: int, stats: dict) -> bool:
     if not _STACKING["enabled"]:
         return False
-    if not _STACKING["checked"]:
-        _STACKING["checked"] = True
-        _STACKING["enabled"] = _self_check(job, n_steps)
+    key = _extensions(job.options)
+    if key not in _STACKING["checked"]:
+        _STACKING["checked"][key] = _self_check(job, n_steps)
         stats["integrate_calls"] = stats.get("integrate_calls", 0) + 2
-    return _STACKING["enabled"]
+    return _STACKING["checked"][key]
 
 
 def _batches(idx: list[int], steps: dict[int, int], common: bool) -> list[list[int]]:

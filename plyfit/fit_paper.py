@@ -65,7 +65,7 @@ def startup_slope_G_Pa(problem: FitProblem, group: list[int]) -> float | None:
     if not slopes:
         return None
     slope_Pa_per_m = float(np.median(slopes)) * 1e3 * 1e3
-    inv_h = inter.mean_inverse_h_per_m
+    inv_h = inter.mean_inverse_h_per_m()
     g_pa = slope_Pa_per_m / inv_h
     return g_pa if np.isfinite(g_pa) and g_pa > 0 else None
 

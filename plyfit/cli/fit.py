@@ -1,0 +1,161 @@
+"""`plyfit fit`: joint least-squares fit of G, k_min, a, m over all recordings."""
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from ..card import load_card
+from ..errors import ComputationError, UsageError
+from ..outputs import OutputDir
+from .app import Progress, app
+
+INITS = ("card", "paper")
+WEIGHTS = ("equal", "scatter")
+
+
+def _command_line(card_path, recordings, out, free, seed, starts, robust, init, weights, no_profiles,
+                  no_loro, segments, grid_points, columns, rate) -> str:
+    """A canonical command line that reproduces the fit (recorded in fit.json and the card)."""
+    parts = ["plyfit", "fit", str(card_path), *map(str, recordings), "--out", str(out)]
+    parts += ["--free", free, "--seed", str(seed), "--starts", str(starts), "--init", init]
+    parts += ["--weights", weights, "--segments", str(segments), "--grid-points", str(grid_points)]
+    if robust:
+        parts.append("--robust")
+    if no_profiles:
+        parts.append("--no-profiles")
+    if no_loro:
+        parts.append("--no-loro")
+    if columns:
+        parts += ["--columns", columns]
+    if rate is not None:
+        parts += ["--rate", f"{rate:g}"]
+    return " ".join(shlex.quote(p) for p in parts)
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else f"{v:.4g}"
+
+
+def _summary(doc: dict, out: Path) -> str:
+    m = doc["metrics"]
+    rates = sorted({r["rate_mm_min"] for r in doc["recordings"]})
+    lines = [f"{doc.get('material') or doc['card']}: {len(doc['recordings'])} recordings at "
+             f"{', '.join(f'{r:g}' for r in rates)} mm/min; "
+             f"{'converged' if m['converged'] else 'NOT CONVERGED'}; RMSE {m['rmse_kPa']:.3g} kPa "
+             f"(n_eff {m['n_eff']:.0f} of {m['n_points']} grid points)"]
+    lines.append(f"  {'parameter':<13}{'value':>11}{'stderr':>11}   95 % interval")
+    for name, p in doc["parameters"].items():
+        if not p["free"]:
+            lines.append(f"  {name:<13}{_fmt(p['value']):>11}{'fixed':>11}")
+            continue
+        ci = p["ci95"]
+        ci_s = f"[{_fmt(ci[0])}, {_fmt(ci[1])}]" if ci else "-"
+        flags = [f for f, on in (("at bound", p["at_bound"]), ("not identifiable", not p["identifiable"]))
+                 if on]
+        lines.append(f"  {name:<13}{_fmt(p['value']):>11}{_fmt(p['stderr']):>11}   {ci_s}"
+                     + (f"  ({', '.join(flags)})" if flags else ""))
+    if doc.get("paper_init"):
+        pi = doc["paper_init"]
+        vals = ", ".join(f"{k} {_fmt(v)}" for k, v in pi["parameters"].items())
+        lines.append(f"  paper's stepwise route: {vals}; RMSE {_fmt(pi['rmse_kPa'])} kPa")
+    if doc["leave_one_rate_out"]:
+        held = "; ".join(f"{r['rate_mm_min']:g} mm/min {_fmt(r['rmse_kPa'])} kPa "
+                         f"(in joint fit {_fmt(r['rmse_kPa_in_joint_fit'])})" for r in doc["leave_one_rate_out"])
+        lines.append(f"  leave-one-rate-out RMSE: {held}")
+    lines.append(f"wrote {out}/: fit.json parameters.csv card.fitted.yaml curves.csv fit.png residuals.png "
+                 f"({m['seconds']:.1f} s, {m['n_evaluations']} model evaluations)")
+    return "\n".join(lines) + "\n"
+
+
+@app.command("fit")
+def fit_cmd(
+    card_path: Path = typer.Argument(..., metavar="CARD", help="Material card (YAML)."),
+    recordings: List[str] = typer.Argument(..., metavar="RECORDING...",
+                                           help="Recordings (v1 CSV or tester exports); '-' reads stdin."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder (fit.json, parameters.csv, "
+                             "card.fitted.yaml, curves.csv, fit.png, residuals.png)."),
+    free: str = typer.Option("G,k_min,a,m", "--free", help="Parameters to fit, comma-separated: "
+                             "G, k_min, a, m (or G_Pa, k_min_per_s); the others keep the card's values."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the Latin-hypercube multi-start."),
+    starts: int = typer.Option(24, "--starts", help="Latin-hypercube start points screened "
+                               "(0: only the initial values)."),
+    robust: bool = typer.Option(False, "--robust", help="Robust fit against load-cell spikes: median "
+                                "bins and a soft-l1 loss."),
+    init: str = typer.Option("card", "--init", help="Start from the card's values ('card') or from "
+                             "the paper's stepwise route ('paper', also reported in fit.json)."),
+    weights: str = typer.Option("equal", "--weights", help="'equal': every rate the same total weight; "
+                                "'scatter': also divided by the rate's replicate scatter."),
+    no_profiles: bool = typer.Option(False, "--no-profiles", help="Skip profile-likelihood intervals "
+                                     "(Wald intervals in log scale instead)."),
+    no_loro: bool = typer.Option(False, "--no-loro", help="Skip the leave-one-rate-out refits."),
+    segments: int = typer.Option(48, "--segments", help="Segments of the compressed h(x) used in the fit."),
+    grid_points: int = typer.Option(160, "--grid-points", help="Bins per curve (uniform in displacement)."),
+    columns: Optional[str] = typer.Option(None, "--columns", help="Map column names, e.g. "
+                                          "'time=Zeit,displacement=Weg:mm,force=Kraft:kN'."),
+    rate: Optional[float] = typer.Option(None, "--rate", help="Sliding rate [mm/min] of all recordings "
+                                         "(overrides header and file name)."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing output folder."),
+    as_json: bool = typer.Option(False, "--json", help="Print fit.json to stdout (nothing else there)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress and no summary (warnings still "
+                               "go to stderr)."),
+):
+    """Fit G, k_min, a, m jointly to recordings at several rates, with honest uncertainty.
+
+    Exit code 1 (results still written, "converged": false) when the fit did not converge.
+
+        plyfit fit configs/c_peek.yaml sample_data/c_peek/*.csv --out fit_peek
+    """
+    from ..fit import BasePredictor, fit
+    from ..fit_outputs import write_fit_outputs
+    from ..fit_predictor import base_specs, resolve_names
+    from ..loaders import load_recordings
+
+    if init not in INITS:
+        raise UsageError(f"--init must be one of {', '.join(INITS)}, got {init!r}")
+    if weights not in WEIGHTS:
+        raise UsageError(f"--weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
+    if starts < 0:
+        raise UsageError(f"--starts must be >= 0, got {starts}")
+    if segments < 1:
+        raise UsageError(f"--segments must be >= 1, got {segments}")
+    if grid_points < 10:
+        raise UsageError(f"--grid-points must be >= 10, got {grid_points}")
+    card = load_card(card_path)
+    free_names = resolve_names(free, base_specs(card.parameters))
+    out_dir = OutputDir(out, force)
+    out_dir.check()
+    progress = Progress(quiet)
+    recs = load_recordings(recordings, columns=columns, rate_mm_min=rate, card=card)
+    loading_warnings = []
+    for rec in recs:
+        for w in rec.warnings:
+            loading_warnings.append(f"{rec.source}: {w}")
+            progress.note(f"{rec.source}: {w}")
+    if card.effects:
+        msg = (f"the card has effects ({', '.join(card.effects)}); plyfit fit uses the paper's "
+               "model without them (plyfit diagnose fits effects)")
+        loading_warnings.append(msg)
+        progress.note(msg)
+    command = _command_line(card_path, recordings, out, free, seed, starts, robust, init, weights,
+                            no_profiles, no_loro, segments, grid_points, columns, rate)
+    predictor = BasePredictor(card, recs, segments=segments, grid_points=grid_points)
+    result = fit(predictor, free=free_names, seed=seed, n_starts=starts, robust=robust, init=init,
+                 weights=weights, profiles=not no_profiles, leave_one_rate_out=not no_loro,
+                 progress=progress)
+    for w in result.warnings:
+        progress.note(w)
+    with out_dir as stage:
+        doc = write_fit_outputs(stage, result, predictor, card_path=str(card_path), target=out,
+                                command=command, loading_warnings=loading_warnings)
+    if as_json:
+        sys.stdout.write(json.dumps(doc, indent=2) + "\n")
+    elif not quiet:
+        sys.stdout.write(_summary(doc, out))
+    if not result.converged:
+        raise ComputationError(f"the fit did not converge ({result.message}); results are in {out} "
+                               "with \"converged\": false")

@@ -1,0 +1,202 @@
+"""The files of a fit (contract of ``plyfit fit``, issue 3 section 4), as pure functions of a result.
+
+``DIR/fit.json``          everything below, machine-readable (see :func:`fit_document`)
+``DIR/parameters.csv``    one row per parameter: value, stderr, 95 % interval, flags
+``DIR/card.fitted.yaml``  the input card with the fitted values and a ``provenance:`` block
+``DIR/curves.csv``        long format: file, rate_mm_min, displacement_mm, measured_kPa,
+                          model_kPa, residual_kPa (on the fit grid)
+``DIR/fit.png``           measured replicate mean +- 1 s.d. and the model dashed (Fig. 8)
+``DIR/residuals.png``     residuals against displacement, one panel per rate
+
+``plyfit diagnose`` writes the same files for its final model with :func:`write_fit_outputs`.
+"""
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import hashlib
+import io
+import json
+import math
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from . import __version__
+from .fit import FitResult
+from .fit_grid import group_rate_mm_min, rate_groups
+
+CONTRACT_KEYS = ("plyfit_version", "card", "recordings", "parameters", "correlation", "metrics",
+                 "leave_one_rate_out")
+
+
+def _clean(obj):
+    """JSON/YAML-safe plain types; NaN and inf become None."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    return obj
+
+
+def file_sha256(path) -> str | None:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def fit_document(result: FitResult, predictor, *, card_path: str | None = None,
+                 command: str | None = None, date: str | None = None,
+                 loading_warnings: Sequence[str] = ()) -> dict:
+    """The content of fit.json (contract keys plus the extras listed in the module docstring)."""
+    specs = {s.name: s for s in result.specs}
+    params = {}
+    for n in result.names:
+        s = specs[n]
+        ci = result.ci95.get(n)
+        params[n] = {"value": result.values[n], "stderr": result.stderr.get(n),
+                     "ci95": list(ci) if ci is not None else None,
+                     "ci95_method": result.ci95_method.get(n), "free": n in result.free,
+                     "at_bound": result.at_bound.get(n, False),
+                     "identifiable": result.identifiable.get(n, True),
+                     "lower": s.lower, "upper": s.upper, "unit": s.unit, "log_scale": s.log}
+    corr = result.correlation
+    card = getattr(predictor, "card", None)
+    warnings = list(loading_warnings) + list(result.warnings)
+    doc = {
+        "plyfit_version": __version__,
+        "command": command,
+        "date": date or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "card": card_path,
+        "card_sha256": file_sha256(card_path) if card_path else None,
+        "material": getattr(card, "name", None),
+        "recordings": [{k: r[k] for k in ("file", "rate_mm_min", "specimen", "sha256", "n_points",
+                                           "n_grid", "rmse_kPa", "n_eff", "tau")}
+                       for r in result.recordings],
+        "parameters": params,
+        "correlation": {"names": list(result.free),
+                        "matrix": corr.tolist() if corr is not None else None},
+        "metrics": {"rmse_kPa": result.rmse_kPa, "weighted_rmse_kPa": result.weighted_rmse_kPa,
+                    "n_evaluations": result.n_evaluations, "converged": result.converged,
+                    "message": result.message, "seconds": result.seconds,
+                    "n_points": result.n_points, "n_eff": result.n_eff,
+                    "autocorrelation_time": result.tau, "cost": result.cost},
+        "uncertainty_method": result.uncertainty_method,
+        "leave_one_rate_out": [{k: v for k, v in row.items()} for row in result.leave_one_rate_out],
+        "paper_init": result.paper_init,
+        "evaluations": {k: {"seconds": v["seconds"], "evaluations": v["evaluations"],
+                            "integrate_calls": v["integrate_calls"]} for k, v in result.parts.items()},
+        "model": {"segments": getattr(predictor, "segments", None),
+                  "compression": "adaptive",
+                  "slip_onset": getattr(getattr(card, "options", None), "slip_onset", None),
+                  "grid": "bins uniform in displacement, measured and model averaged alike",
+                  "grid_points_max": result.settings.get("grid_points_max")},
+        "settings": {k: v for k, v in result.settings.items()},
+        "starts": result.starts,
+        "warnings": warnings,
+    }
+    return _clean(doc)
+
+
+def parameters_csv(result: FitResult) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["name", "value", "stderr", "ci95_low", "ci95_high", "ci95_method", "free", "at_bound",
+                "identifiable", "lower", "upper", "unit"])
+    specs = {s.name: s for s in result.specs}
+    for n in result.names:
+        ci = result.ci95.get(n)
+        se = result.stderr.get(n)
+        w.writerow([n, f"{result.values[n]:.8g}", "" if se is None else f"{se:.6g}",
+                    "" if ci is None else f"{ci[0]:.8g}", "" if ci is None else f"{ci[1]:.8g}",
+                    result.ci95_method.get(n), str(n in result.free).lower(),
+                    str(result.at_bound.get(n, False)).lower(),
+                    str(result.identifiable.get(n, True)).lower(),
+                    f"{specs[n].lower:.8g}", f"{specs[n].upper:.8g}", specs[n].unit])
+    return buf.getvalue()
+
+
+def curves_csv(result: FitResult, predictor) -> str:
+    buf = io.StringIO()
+    buf.write("file,rate_mm_min,displacement_mm,measured_kPa,model_kPa,residual_kPa\n")
+    for i in result.active:
+        rec, g = predictor.recordings[i], predictor.grids[i]
+        model = result.model_kPa[i]
+        res = result.residual_kPa[i]
+        meas = model + res if (model is not None and res is not None) else g.measured_kPa
+        name = rec.source.replace('"', "'")
+        if "," in name:
+            name = f'"{name}"'
+        for k in range(g.n_points):
+            mv = "" if model is None else f"{model[k]:.6f}"
+            rv = "" if res is None else f"{res[k]:.6f}"
+            buf.write(f"{name},{rec.rate_mm_min:g},{g.displacement_mm[k]:.6f},{meas[k]:.6f},{mv},{rv}\n")
+    return buf.getvalue()
+
+
+def provenance(result: FitResult, predictor, *, card_path=None, command=None, date=None) -> dict:
+    return _clean({
+        "plyfit_version": __version__,
+        "created": date or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "command": command,
+        "seed": result.settings.get("seed"),
+        "card": {"file": card_path, "sha256": file_sha256(card_path) if card_path else None},
+        "recordings": [{"file": r["file"], "sha256": r["sha256"], "rate_mm_min": r["rate_mm_min"]}
+                       for r in result.recordings],
+        "free": list(result.free),
+        "metrics": {"rmse_kPa": result.rmse_kPa, "converged": result.converged,
+                    "n_evaluations": result.n_evaluations},
+        "fit": "fit.json",
+    })
+
+
+def write_fit_outputs(stage: Path, result: FitResult, predictor, *, card_path: str | None = None,
+                      target: Path | None = None, command: str | None = None,
+                      loading_warnings: Sequence[str] = (), plots: bool = True) -> dict:
+    """Write the six files into ``stage`` (an :class:`~plyfit.outputs.OutputDir` staging folder).
+
+    ``target`` is the final folder: the fitted card's interlayer path is made relative to it.
+    Returns the fit.json document.
+    """
+    stage = Path(stage)
+    date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    doc = fit_document(result, predictor, card_path=card_path, command=command, date=date,
+                       loading_warnings=loading_warnings)
+    (stage / "fit.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    (stage / "parameters.csv").write_text(parameters_csv(result), encoding="utf-8")
+    (stage / "curves.csv").write_text(curves_csv(result, predictor), encoding="utf-8")
+    card = getattr(predictor, "card", None)
+    if card is not None:
+        fitted = card.with_parameters(result.parameters())
+        text = fitted.to_yaml(relative_to=target if target is not None else stage,
+                              provenance=provenance(result, predictor, card_path=card_path,
+                                                    command=command, date=date))
+        (stage / "card.fitted.yaml").write_text(text, encoding="utf-8")
+    if plots:
+        from .fit_plots import plot_fit, plot_residuals
+        title = getattr(card, "name", None)
+        plot_fit(result, predictor, stage / "fit.png", title=title)
+        plot_residuals(result, predictor, stage / "residuals.png", title=title)
+    return doc
+
+
+def group_table(result: FitResult, predictor) -> list[dict]:
+    """Rate groups of the fit: rate, files, rmse (used by summaries)."""
+    out = []
+    for g in rate_groups(predictor.recordings, result.active):
+        res = [result.residual_kPa[i] for i in g if result.residual_kPa[i] is not None]
+        rmse = float(np.sqrt(np.mean(np.concatenate(res) ** 2))) if res else None
+        out.append({"rate_mm_min": group_rate_mm_min(predictor.recordings, g),
+                    "files": [predictor.recordings[i].source for i in g], "rmse_kPa": rmse})
+    return out

@@ -1,0 +1,101 @@
+"""Figures of a fit, pure functions of a :class:`~plyfit.fit.FitResult` (Agg backend).
+
+``plot_fit``: like Fig. 8 of Pierik et al. 2024 -- per rate the replicate mean (solid) with a
++-1 s.d. band (replicates interpolated to a common displacement grid), the model dashed.
+``plot_residuals``: measured - model against displacement, one panel per rate, each
+replicate its own line, with the panel's RMSE.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .fit_grid import group_rate_mm_min, rate_groups, replicate_band  # noqa: E402
+
+
+def rate_colours(rates):
+    """One colour per distinct rate, slow (dark blue) to fast (orange): no pale middle colour,
+    so every rate stays readable on white and in print."""
+    uniq = sorted(set(float(r) for r in rates))
+    cmap = plt.get_cmap("plasma")
+    return {r: cmap(0.85 * i / max(len(uniq) - 1, 1)) for i, r in enumerate(uniq)}
+
+
+def _groups(result, predictor):
+    gs = rate_groups(predictor.recordings, result.active)
+    return [(group_rate_mm_min(predictor.recordings, g), g) for g in gs]
+
+
+def plot_fit(result, predictor, path: Path, title: str | None = None) -> None:
+    groups = _groups(result, predictor)
+    cols = rate_colours([r for r, _ in groups])
+    fig, ax = plt.subplots(figsize=(7.0, 4.8), constrained_layout=True)
+    for rate, g in groups:
+        grids = [predictor.grids[i] for i in g]
+        meas = [result.model_kPa[i] + result.residual_kPa[i] if result.model_kPa[i] is not None
+                else predictor.grids[i].measured_kPa for i in g]
+        x, mean, sd = replicate_band(grids, meas)
+        c = cols[rate]
+        n = len(g)
+        ax.plot(x, mean, "-", color=c, lw=1.6,
+                label=f"{rate:g} mm/min, measured" + (f" (mean of {n}, ±1 s.d.)" if n > 1 else ""))
+        if n > 1:
+            ax.fill_between(x, mean - sd, mean + sd, color=c, alpha=0.22, lw=0)
+        models = [result.model_kPa[i] for i in g if result.model_kPa[i] is not None]
+        if models:
+            _, mm, _ = replicate_band([predictor.grids[i] for i in g if result.model_kPa[i] is not None],
+                                      models)
+            ax.plot(x, mm, "--", color="k", lw=1.1)
+            ax.plot(x, mm, "--", color=c, lw=1.0)
+    ax.plot([], [], "--", color="k", lw=1.1, label="model (fitted)")
+    ax.set_xlabel("Displacement d [mm]")
+    ax.set_ylabel("Shear stress τ [kPa]")
+    ax.set_xlim(left=0)
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(frameon=False, fontsize=8, loc="lower right")
+    status = "" if result.converged else "  [NOT CONVERGED]"
+    head = (title + "\n") if title else ""
+    ax.set_title(f"{head}fit: RMSE {result.rmse_kPa:.3g} kPa over {len(result.active)} curves{status}",
+                 fontsize=10)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def plot_residuals(result, predictor, path: Path, title: str | None = None) -> None:
+    groups = _groups(result, predictor)
+    cols = rate_colours([r for r, _ in groups])
+    n = len(groups)
+    fig, axes = plt.subplots(n, 1, figsize=(7.0, 1.25 + 1.35 * n), sharex=True, squeeze=False,
+                             constrained_layout=True)
+    lim = 0.0
+    for (rate, g), ax in zip(groups, axes[:, 0]):
+        for k, i in enumerate(g):
+            r = result.residual_kPa[i]
+            if r is None:
+                continue
+            lim = max(lim, float(np.max(np.abs(r))))
+            ls = ["-", "--", ":", "-."][k % 4]
+            spec = predictor.recordings[i].specimen or Path(predictor.recordings[i].source).name
+            ax.plot(predictor.grids[i].displacement_mm, r, ls, color=cols[rate], lw=1.0, label=spec)
+        ax.axhline(0.0, color="0.4", lw=0.8)
+        res = [result.residual_kPa[i] for i in g if result.residual_kPa[i] is not None]
+        rmse = float(np.sqrt(np.mean(np.concatenate(res) ** 2))) if res else float("nan")
+        ax.set_ylabel("τ meas − model\n[kPa]", fontsize=8)
+        ax.text(0.01, 0.92, f"{rate:g} mm/min, RMSE {rmse:.3g} kPa", transform=ax.transAxes,
+                fontsize=8, va="top")
+        ax.grid(alpha=0.3)
+        ax.legend(frameon=False, fontsize=7, loc="upper right", ncol=3)
+    for ax in axes[:, 0]:
+        ax.set_ylim(-1.15 * lim if lim > 0 else -1, 1.15 * lim if lim > 0 else 1)
+    axes[-1, 0].set_xlabel("Displacement d [mm]")
+    axes[-1, 0].set_xlim(left=0)
+    if title:
+        axes[0, 0].set_title(f"{title}: residuals on the fit grid", fontsize=10)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
