@@ -1,0 +1,62 @@
+"""`plyfit report`: a self-contained HTML (and PDF) report of a fit, diagnose or simulate folder."""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ..errors import UsageError
+from ..outputs import write_atomic
+from ..report import RATE_CSV, REPORT_HTML, build_report
+from .app import app
+
+
+@app.command("report")
+def report_cmd(
+    folder: Path = typer.Argument(..., metavar="DIR", help="Output folder of plyfit fit, diagnose or simulate."),
+    pdf: bool = typer.Option(False, "--pdf", help="Also write the same figures as a PDF (report.pdf)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="HTML file to write (default DIR/report.html); "
+                                       "the PDF and rate_dependence.csv are written beside it."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print nothing on success."),
+):
+    """Write DIR/report.html: one self-contained file (figures embedded, no network), readable printed.
+
+    Contents: fit and recordings, parameters (with Table 1 of Pierik et al. 2024 for the
+    shipped materials), measured versus model (Fig. 8), rate dependence (also as
+    rate_dependence.csv), the model's inside (Figs. 6, 10a, 12a), leave-one-rate-out
+    predictions, the diagnosis when diagnosis.json is present, warnings.
+
+        plyfit report fit_peek --pdf
+
+    On a `plyfit simulate --out` folder it shows the simulated curves and states.
+    Existing report files are replaced atomically.
+    """
+    html_path = Path(out) if out is not None else Path(folder) / REPORT_HTML
+    rep = build_report(folder, pdf=pdf)  # refuses a missing or non-plyfit folder first (exit 2)
+    target_dir = html_path.parent if str(html_path.parent) else Path(".")
+    if html_path.is_dir():
+        raise UsageError("--out is a folder; expected the HTML file to write", source=str(html_path))
+    if not target_dir.is_dir():
+        raise UsageError(f"folder {target_dir} does not exist", source=str(html_path))
+    if not (os.access(target_dir, os.W_OK) and target_dir.stat().st_mode & 0o222):
+        raise UsageError(f"output location {target_dir} is read-only", source=str(html_path))
+    pdf_path = html_path.with_suffix(".pdf")
+    csv_path = target_dir / RATE_CSV
+    umask = os.umask(0)
+    os.umask(umask)
+    try:
+        for path, data in ((csv_path, rep.csv), (pdf_path, rep.pdf), (html_path, rep.html)):
+            if data is None:
+                continue
+            write_atomic(path, data)
+            os.chmod(path, 0o666 & ~umask)  # a report is for sharing: not the temp file's 0600
+    except OSError as exc:
+        raise UsageError(f"cannot write the report ({exc.strerror})", source=str(html_path)) from None
+    if not quiet:
+        wrote = [str(html_path)] + ([str(pdf_path)] if rep.pdf is not None else []) + [str(csv_path)]
+        sys.stderr.write(f"wrote {', '.join(wrote)} ({len(rep.figures)} figures)\n")
+        for n in rep.notes:
+            sys.stderr.write(f"plyfit: note: {n}\n")
