@@ -1,0 +1,382 @@
+"""Locate model-data mismatch: phases of each measured curve, per-curve features and the
+rate x phase map of standardised mean residuals.
+
+Phases (taken from the *measured* curve on its fit grid, smoothed by a 5-bin running median,
+and then fixed for every model compared):
+
+* ``start-up``: from the start to where the stress first reaches 65 % of the peak tau_p;
+* ``peak``: from there until the stress has fallen by a quarter of the drop tau_p - tau_inf
+  after the maximum (a curve without a pronounced peak, drop < 5 % of tau_p: until as far
+  past the maximum as the maximum is past the 65 % point);
+* ``decay``: from there until 90 % of the drop is done (empty without a pronounced peak);
+* ``steady``: from there to the last 15 % of the travel;
+* ``late``: the last 15 % of the travel (the end of the test).
+tau_inf is the mean smoothed stress of the late window.
+
+Significance of a cell (rate group g, phase c) -- decided here, see also the README:
+
+* m_ic: mean residual (measured - model, kPa) of recording i over the cell's bins.
+* Noise of m_ic: the recording's residual with its slow part removed (a 9-bin running mean),
+  its s.d. s_i and integrated autocorrelation time tau_i (Geyer's initial positive
+  sequence, :func:`plyfit.fit_uncertainty.integrated_autocorrelation_time`):
+  se_ic^2 = s_i^2 tau_i / n_ic -- the effective sample size n_ic/tau_i, not n_ic.
+* Specimen scatter: the slow part of a residual is not noise but specimen-to-specimen
+  variation (another h(x), scatter of G), the same size whatever the model. It is measured
+  from replicates: for every rate with >= 2 recordings, the variance of m_ic between them
+  minus the mean noise variance, relative to the cell's stress level, pooled over rates
+  (weighted by degrees of freedom) per phase: cv_c^2. Without any replicates, cv_c = 3 %
+  (an assumption, stated in the output).
+* The model's own realisation error: the card's h(x) is one finite sample of the interlayer,
+  so the model differs from the population's mean response even when its physics is right.
+  Its size per cell, v_gc, comes from a block bootstrap of the card's h(x)
+  (:func:`realisation_variance`): the model is re-evaluated with resampled h(x) at the fitted
+  parameters, the part a refit of the free parameters would absorb (the span of the fit's
+  Jacobian) is projected out, and the variance of the cell means over the resamples is
+  taken. The replicate scatter cv_c^2 L^2 is a second estimate of the same quantity (the
+  card's h(x) as one more specimen); the larger of the two is used.
+* var(M_gc) = cv_c^2 L_gc^2 / n_g + max(cv_c^2 L_gc^2, v_gc) + mean_i(se_ic^2) / n_g and
+  z_gc = M_gc / sqrt(var), with M_gc the mean of m_ic over the n_g replicates and L_gc the
+  cell's mean stress level.
+* A cell is significant when |z| exceeds the Bonferroni-corrected two-sided 5 % normal
+  quantile over all cells of the map and the mean residual is at least 2 % of the cell's
+  level (practical relevance).
+
+Calibration (``python tests/blind/run_blind.py``): on clean synthetic series (specimen
+h(x) realisations, scatter of G and k_min, tester noise) the largest |z| stays well below
+the critical value; the catalogue effects at the blind suite's sizes exceed it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from scipy import stats as _stats
+
+from ..fit_grid import rate_groups
+from ..fit_uncertainty import integrated_autocorrelation_time
+
+PHASES = ("start-up", "peak", "decay", "steady", "late")
+STARTUP_FRACTION = 0.65
+LATE_FRACTION = 0.15
+MIN_BINS = 3
+DEFAULT_CV = 0.03
+RELEVANT_FRACTION = 0.02
+FAMILY_ALPHA = 0.05
+
+
+def _running(x: np.ndarray, k: int, how: str) -> np.ndarray:
+    if x.size < k:
+        return x.copy()
+    pad = np.concatenate([np.full(k // 2, x[0]), x, np.full(k - 1 - k // 2, x[-1])])
+    win = np.lib.stride_tricks.sliding_window_view(pad, k)
+    return np.median(win, axis=1) if how == "median" else win.mean(axis=1)
+
+
+@dataclass
+class Phases:
+    """Bin masks of the five phases for one curve, and the landmarks they come from."""
+
+    masks: dict[str, np.ndarray]
+    tau_p_kPa: float
+    d_p_mm: float
+    tau_inf_kPa: float
+    pronounced_peak: bool
+    bounds_mm: dict[str, tuple[float, float]]
+
+
+def phases_of(displacement_mm: np.ndarray, measured_kPa: np.ndarray) -> Phases:
+    """The phases of one measured curve on its grid (module docstring)."""
+    d = np.asarray(displacement_mm, float)
+    y = _running(np.asarray(measured_kPa, float), 5, "median")
+    n = d.size
+    span = d[-1] - d[0]
+    late0 = d[-1] - LATE_FRACTION * span
+    late = d >= late0
+    kp = int(np.argmax(np.where(late, -np.inf, y))) if np.any(~late) else int(np.argmax(y))
+    tau_p = float(y[kp])
+    tau_inf = float(np.mean(y[late])) if late.any() else float(y[-1])
+    drop = tau_p - tau_inf
+    pronounced = drop > 0.05 * abs(tau_p)
+    above = np.nonzero(y[: kp + 1] >= STARTUP_FRACTION * tau_p)[0]
+    k65 = int(above[0]) if above.size else kp
+    idx = np.arange(n)
+    if pronounced:
+        after = np.nonzero((idx > kp) & (y <= tau_p - 0.25 * drop))[0]
+        k_peak_end = int(after[0]) if after.size else n
+        after = np.nonzero((idx > kp) & (y <= tau_inf + 0.10 * drop))[0]
+        k_decay_end = int(after[0]) if after.size else n
+        k_decay_end = max(k_decay_end, k_peak_end)
+    else:
+        k_peak_end = min(n, kp + max(kp - k65, MIN_BINS) + 1)
+        k_decay_end = k_peak_end
+    masks = {
+        "start-up": idx < k65,
+        "peak": (idx >= k65) & (idx < k_peak_end),
+        "decay": (idx >= k_peak_end) & (idx < k_decay_end),
+        "steady": (idx >= k_decay_end),
+        "late": late.copy(),
+    }
+    for k in ("start-up", "peak", "decay", "steady"):
+        masks[k] &= ~late
+    bounds = {k: ((float(d[m].min()), float(d[m].max())) if m.any() else (float("nan"),) * 2)
+              for k, m in masks.items()}
+    return Phases(masks, tau_p, float(d[kp]), tau_inf, bool(pronounced), bounds)
+
+
+# --- per-curve features ---------------------------------------------------------------------------
+
+FEATURES = ("startup_slope_kPa_per_mm", "tau_p_kPa", "d_p_mm", "decay_length_mm",
+            "tau_inf_kPa", "late_slope_kPa_per_mm")
+
+
+def features_of(displacement_mm, stress_kPa) -> dict[str, float]:
+    """Start-up slope (10-50 % of tau_p), tau_p, d at the peak, decay length (peak to 63 % of
+    the drop), tau_inf and the slope of the late window, for one curve on its grid."""
+    d = np.asarray(displacement_mm, float)
+    y = _running(np.asarray(stress_kPa, float), 5, "median")
+    ph = phases_of(d, stress_kPa)
+    kp = int(np.argmin(np.abs(d - ph.d_p_mm)))
+    sel = (y >= 0.1 * ph.tau_p_kPa) & (y <= 0.5 * ph.tau_p_kPa) & (np.arange(d.size) <= kp)
+    slope = float(np.polyfit(d[sel], y[sel], 1)[0]) if sel.sum() >= 2 else float("nan")
+    decay = float("nan")
+    if ph.pronounced_peak:
+        target = ph.tau_p_kPa - 0.632 * (ph.tau_p_kPa - ph.tau_inf_kPa)
+        after = np.nonzero((np.arange(d.size) > kp) & (y <= target))[0]
+        if after.size:
+            decay = float(d[after[0]] - ph.d_p_mm)
+    late = ph.masks["late"]
+    ls = float(np.polyfit(d[late], np.asarray(stress_kPa, float)[late], 1)[0]) if late.sum() >= 3 else float("nan")
+    return {"startup_slope_kPa_per_mm": slope, "tau_p_kPa": ph.tau_p_kPa, "d_p_mm": ph.d_p_mm,
+            "decay_length_mm": decay, "tau_inf_kPa": ph.tau_inf_kPa, "late_slope_kPa_per_mm": ls}
+
+
+# --- the map -------------------------------------------------------------------------------------
+
+@dataclass
+class Cell:
+    rate_mm_min: float
+    phase: str
+    mean_residual_kPa: float
+    z: float
+    significant: bool
+    level_kPa: float
+    n_recordings: int
+    n_bins: int
+    se_kPa: float
+
+    def as_dict(self) -> dict:
+        return {"rate_mm_min": round(self.rate_mm_min, 6), "phase": self.phase,
+                "mean_residual_kPa": round(self.mean_residual_kPa, 4), "z": round(self.z, 3),
+                "significant": bool(self.significant)}
+
+
+@dataclass
+class MismatchMap:
+    cells: list[Cell]
+    z_critical: float
+    cv: dict[str, float]
+    cv_assumed: bool
+    rates_mm_min: list[float]
+    info: dict = field(default_factory=dict)
+
+    def cell(self, rate: float, phase: str) -> Cell | None:
+        for c in self.cells:
+            if abs(c.rate_mm_min - rate) <= 1e-9 * max(1.0, rate) and c.phase == phase:
+                return c
+        return None
+
+    @property
+    def significant(self) -> list[Cell]:
+        return [c for c in self.cells if c.significant]
+
+    def keys(self, significant_only: bool = True) -> list[tuple[float, str]]:
+        return [(c.rate_mm_min, c.phase) for c in self.cells if c.significant or not significant_only]
+
+    def as_list(self, significant_only: bool = False) -> list[dict]:
+        cells = self.significant if significant_only else self.cells
+        return [c.as_dict() for c in sorted(cells, key=lambda c: -abs(c.z))]
+
+
+def noise_of(residual_kPa: np.ndarray) -> tuple[float, float]:
+    """(s.d., integrated autocorrelation time) of a residual's fast part (9-bin high-pass)."""
+    r = np.asarray(residual_kPa, float)
+    fast = r - _running(r, 9, "mean")
+    return float(np.std(fast)), integrated_autocorrelation_time(fast)
+
+
+class Locator:
+    """Phases, groups and levels of a set of recordings (fixed), to map any model's residuals."""
+
+    def __init__(self, recordings: Sequence, grids: Sequence, *, active: Sequence[int] | None = None):
+        self.recordings = list(recordings)
+        self.grids = list(grids)
+        self.active = list(range(len(recordings))) if active is None else list(active)
+        self.groups = rate_groups(self.recordings, self.active)
+        self.phases = {i: phases_of(self.grids[i].displacement_mm, self.grids[i].measured_kPa)
+                       for i in self.active}
+
+    def group_rate(self, g: Sequence[int]) -> float:
+        return float(np.mean([self.recordings[i].rate_mm_min for i in g]))
+
+    def cell_means(self, model: Sequence[np.ndarray]):
+        """m[i][phase], se2[i][phase], n[i][phase], level[i][phase] for the given model."""
+        m, se2, nb, lev = {}, {}, {}, {}
+        for i in self.active:
+            g = self.grids[i]
+            e = g.measured_kPa - np.asarray(model[i], float)
+            s, tau = noise_of(e)
+            m[i], se2[i], nb[i], lev[i] = {}, {}, {}, {}
+            for ph, mask in self.phases[i].masks.items():
+                k = int(mask.sum())
+                if k < MIN_BINS:
+                    continue
+                m[i][ph] = float(np.mean(e[mask]))
+                se2[i][ph] = s * s * min(tau, k) / k
+                nb[i][ph] = k
+                lev[i][ph] = float(np.mean(np.abs(g.measured_kPa[mask])))
+        return m, se2, nb, lev
+
+    def specimen_cv(self, m, se2, lev) -> tuple[dict[str, float], bool]:
+        """Pooled relative specimen scatter per phase from replicate groups (module docstring)."""
+        cv, assumed = {}, True
+        for ph in PHASES:
+            num, dof = 0.0, 0
+            for g in self.groups:
+                vals = [(m[i][ph], se2[i][ph], lev[i][ph]) for i in g if ph in m[i]]
+                if len(vals) < 2:
+                    continue
+                mm = np.array([v[0] for v in vals])
+                v_spec = max(float(np.var(mm, ddof=1)) - float(np.mean([v[1] for v in vals])), 0.0)
+                level = float(np.mean([v[2] for v in vals]))
+                if level <= 0:
+                    continue
+                num += (len(vals) - 1) * v_spec / level ** 2
+                dof += len(vals) - 1
+            if dof > 0:
+                cv[ph] = float(np.sqrt(num / dof))
+                assumed = False
+            else:
+                cv[ph] = DEFAULT_CV
+        if not assumed:  # a phase without replicates takes the median of the others
+            known = [v for ph, v in cv.items()]
+            for ph in PHASES:
+                cv.setdefault(ph, float(np.median(known)))
+        return cv, assumed
+
+    def map(self, model: Sequence[np.ndarray], *, cv: dict[str, float] | None = None,
+            realisation: dict | None = None, cv_assumed: bool = False) -> MismatchMap:
+        """The rate x phase map of ``model`` (predictions on the grids, one per recording).
+
+        ``cv`` and ``realisation`` (variance per (rate, phase), :func:`realisation_variance`)
+        fix the yardstick -- measured once for the baseline and kept for every model
+        compared, so that no model is judged on a yardstick of its own.
+        """
+        m, se2, nb, lev = self.cell_means(model)
+        assumed = cv_assumed
+        if cv is None:
+            cv, assumed = self.specimen_cv(m, se2, lev)
+        realisation = realisation or {}
+        raw = []
+        for g in self.groups:
+            rate = self.group_rate(g)
+            for ph in PHASES:
+                members = [i for i in g if ph in m[i]]
+                if not members:
+                    continue
+                n = len(members)
+                M = float(np.mean([m[i][ph] for i in members]))
+                L = float(np.mean([lev[i][ph] for i in members]))
+                spec = (cv[ph] * L) ** 2
+                own = max(spec, float(realisation.get((round(rate, 9), ph), 0.0)))
+                var = spec / n + own + float(np.mean([se2[i][ph] for i in members])) / n
+                se = float(np.sqrt(var)) if var > 0 else float("inf")
+                raw.append((rate, ph, M, M / se if se > 0 else 0.0, L, n,
+                            int(sum(nb[i][ph] for i in members)), se))
+        n_cells = max(len(raw), 1)
+        zc = float(_stats.norm.ppf(1.0 - FAMILY_ALPHA / (2.0 * n_cells)))
+        cells = [Cell(rate, ph, M, z, bool(abs(z) > zc and abs(M) >= RELEVANT_FRACTION * L), L, n, k, se)
+                 for rate, ph, M, z, L, n, k, se in raw]
+        return MismatchMap(cells, zc, dict(cv), assumed, [self.group_rate(g) for g in self.groups])
+
+    def features(self, model: Sequence[np.ndarray]) -> list[dict]:
+        """Per rate group: mean measured and model features and their difference."""
+        out = []
+        for g in self.groups:
+            meas = [features_of(self.grids[i].displacement_mm, self.grids[i].measured_kPa) for i in g]
+            mod = [features_of(self.grids[i].displacement_mm, model[i]) for i in g]
+            row = {"rate_mm_min": round(self.group_rate(g), 6), "n_recordings": len(g)}
+            for f in FEATURES:
+                a = np.array([x[f] for x in meas], float)
+                b = np.array([x[f] for x in mod], float)
+                ma = float(np.nanmean(a)) if np.any(np.isfinite(a)) else None
+                mb = float(np.nanmean(b)) if np.any(np.isfinite(b)) else None
+                row[f] = {"measured": _r(ma), "model": _r(mb),
+                          "difference": _r(ma - mb) if ma is not None and mb is not None else None}
+            out.append(row)
+        return out
+
+
+def _r(x, nd=4):
+    return None if x is None or not np.isfinite(x) else round(float(x), nd)
+
+
+def bootstrap_interlayer(inter, rng: np.random.Generator, block_fraction: float = 0.025):
+    """A block-bootstrap resample of a full h(x) (blocks of 2.5 % of the points, circular).
+
+    Blocks keep the spatial correlation of neighbouring points (fibres span several points);
+    a file sorted by thickness has no spatial order left, so it is resampled point by point.
+    """
+    from ..interlayer import Interlayer
+
+    h, w = inter.h_m, inter.weight
+    n = h.size
+    sorted_file = bool(np.all(np.diff(h) >= 0) or np.all(np.diff(h) <= 0))
+    L = 1 if sorted_file else max(1, int(round(block_fraction * n)))
+    k = int(np.ceil(n / L))
+    idx = (rng.integers(0, n, k)[:, None] + np.arange(L)[None, :]).ravel()[:n] % n
+    return Interlayer(h[idx], w[idx])
+
+
+def realisation_variance(locator: "Locator", base, values: dict, jacobian: np.ndarray,
+                         weights: np.ndarray, active: Sequence[int], *, n_boot: int = 16,
+                         seed: int = 0, segments: int | None = None) -> dict:
+    """Variance of each (rate, phase) cell mean caused by the finite sample of the card's h(x).
+
+    ``base`` is the fit's :class:`~plyfit.fit_predictor.BasePredictor` (its interlayer is
+    swapped for resampled ones and restored), ``values`` the fitted parameters, ``jacobian``
+    and ``weights`` the weighted Jacobian of the fit and the point weights (the part of a
+    change a refit absorbs is removed by projecting onto the Jacobian's column space).
+    """
+    rng = np.random.default_rng(seed)
+    y0 = base(values)
+    seg = segments or base.segments
+    q = None
+    if jacobian is not None and jacobian.size:
+        q, _ = np.linalg.qr(jacobian)
+    sizes = [base.grids[i].n_points for i in active]
+    cuts = np.cumsum(sizes)[:-1]
+    cells: dict[tuple, list[float]] = {}
+    saved = base.interlayer
+    try:
+        for _ in range(n_boot):
+            base.interlayer = bootstrap_interlayer(base.card.interlayer_full, rng).compressed(seg, "adaptive")
+            try:
+                yb = base(values)
+            except Exception:  # noqa: BLE001 - a failed resample is skipped
+                continue
+            dy = np.concatenate([yb[i] - y0[i] for i in active])
+            wd = weights * dy
+            if q is not None:
+                wd = wd - q @ (q.T @ wd)
+            parts = dict(zip(active, np.split(wd / weights, cuts)))
+            for g in locator.groups:
+                rate = round(locator.group_rate(g), 9)
+                for ph in PHASES:
+                    vals = [float(np.mean(parts[i][locator.phases[i].masks[ph]])) for i in g
+                            if i in parts and locator.phases[i].masks[ph].sum() >= MIN_BINS]
+                    if vals:
+                        cells.setdefault((rate, ph), []).append(float(np.mean(vals)))
+    finally:
+        base.interlayer = saved
+    return {k: float(np.var(v, ddof=1)) for k, v in cells.items() if len(v) >= 3}

@@ -1,0 +1,440 @@
+"""Decide honestly: screen the catalogue, refit the promising effects, accept only on evidence.
+
+Steps (greedy forward selection, at most ``max_effects`` effects):
+
+1. **Screening** (cheap, :func:`screen`). At the current model's optimum, every candidate's
+   parameters are moved from "no effect" to a plausible size one at a time; the change of
+   the model (a secant, one evaluation per parameter) is a derivative column. Columns are
+   projected onto the complement of the current fit's Jacobian (what a refit of the current
+   parameters could not do anyway) and the residual is regressed on them: the projected
+   reduction of the weighted sum of squares dS, its score statistic dS / (tau s^2) with the
+   autocorrelation time tau of the residuals (an effective sample size, not i.i.d.), and
+   the projected reduction of the flagged cells' misfit. Parameters bounded at their null
+   value (a slack cannot be negative) are dropped when the regression wants them below it.
+   Candidates with a projected flagged-cell reduction of at least 20 % and a score above
+   the chi-square 99 % quantile are refitted, at most :data:`MAX_REFITS` of them, best first.
+2. **Refit** (:func:`plyfit.fit.fit`, started from the current values and the screening's
+   linear estimate of the effect parameters; in parallel with ``workers``).
+3. **Acceptance** -- all of:
+   * delta AIC with the effective sample size of the candidate's residuals,
+     ``n_eff ln(S1/S0) + 2 k``, at most :data:`DELTA_AIC_MAX`;
+   * the 95 % interval (Wald, autocorrelation-inflated, from the fit engine) of at least
+     one effect parameter excludes its no-effect value;
+   * the RMS mean residual of the cells flagged in the current model falls by at least
+     :data:`FLAGGED_REDUCTION` (a practically relevant improvement, not noise shaving);
+   * leave-one-rate-out: refitted without each rate in turn, the candidate predicts the
+     left-out rates better than the current model (RMS over rates of the held-out RMSE).
+   The accepted candidate with the lowest delta AIC joins the model; repeat while cells
+   remain flagged.
+4. **Identifiability** (:func:`absorption`): each catalogue effect not in the final model is
+   simulated at its plausible size on top of the final model (noise-free, on the
+   recordings' own grids and histories), and the final model *without* it is refitted to
+   that simulation. If before the refit the effect would show (a significant cell on the
+   real data's yardstick) but after it no cell is significant, the effect is absorbed: it is
+   listed as not identifiable with the parameters that moved by more than two standard
+   errors (``absorbed_by``) and how far every fitted parameter moved
+   (``parameter_shift_pct``).
+"""
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from scipy import stats as _stats
+
+from ..fit_predictor import BasePredictor, ParameterSpec
+from .effects import EFFECTS, Effect, get_effect
+from .predictor import EffectModel
+
+DELTA_AIC_MAX = -10.0
+FLAGGED_REDUCTION = 0.5
+SCREEN_FLAGGED_MIN = 0.2
+SCREEN_ALPHA = 0.01
+MAX_REFITS = 4
+LORO_NFEV = 15
+ABSORB_NFEV = 40
+
+
+# --- the model context, in the main process and in every worker ----------------------------
+
+_CTX: dict = {}
+
+
+def _init_context(card, recordings, segments, grid_points, free):
+    _CTX.clear()
+    _CTX.update(card=card, recordings=list(recordings), segments=segments,
+                grid_points=grid_points, free=list(free))
+    _CTX["base"] = BasePredictor(card, recordings, segments=segments, grid_points=grid_points)
+
+
+def _base() -> BasePredictor:
+    return _CTX["base"]
+
+
+def build_model(effect_names: Sequence[str], values: dict | None = None,
+                base: BasePredictor | None = None) -> EffectModel:
+    """The model with ``effect_names``, its specs started at ``values`` (clipped to bounds)."""
+    base = base or _base()
+    values = values or {}
+    specs = [s.with_value(min(max(values.get(s.name, s.value), s.lower), s.upper)) for s in base.specs]
+    effects = [get_effect(n) for n in effect_names]
+    start = {}
+    for e in effects:
+        for p in e.parameters:
+            v = values.get(p.name, p.null)
+            start[p.name] = min(max(v, p.lower), p.upper)
+    return EffectModel(base, effects, start, base_specs=specs)
+
+
+def _free_of(effect_names) -> list[str]:
+    free = list(_CTX["free"])
+    for n in effect_names:
+        free += get_effect(n).parameter_names
+    return free
+
+
+def _fit_task(effect_names, start_values, seed):
+    from ..fit import fit
+    model = build_model(effect_names, start_values)
+    free = _free_of(effect_names)
+    res = fit(model, free=free, seed=seed, n_starts=0, uncertainty=True, profiles=False,
+              leave_one_rate_out=False)
+    pr = res.problem
+    return {"effects": list(effect_names), "values": dict(res.values), "free": list(res.free),
+            "cost": float(res.cost), "n": int(res.n_points), "n_eff": float(res.n_eff),
+            "tau": float(res.tau), "rmse_kPa": float(res.rmse_kPa),
+            "weighted_rmse_kPa": float(res.weighted_rmse_kPa), "converged": bool(res.converged),
+            "ci95": {k: (list(v) if v is not None else None) for k, v in res.ci95.items()},
+            "stderr": dict(res.stderr), "at_bound": dict(res.at_bound),
+            "jacobian": res.jacobian, "residuals": np.asarray(res.weighted_residuals),
+            "w": np.asarray(pr.w), "owner": np.asarray(pr.owner), "x": np.asarray(res.x),
+            "model_kPa": [None if m is None else np.asarray(m) for m in res.model_kPa],
+            "seconds": float(res.seconds), "n_evaluations": int(res.n_evaluations),
+            "warnings": list(res.warnings)}
+
+
+def _loro_task(effect_names, values):
+    """Leave-one-rate-out of a fitted model: per rate group, refit on the others and predict it."""
+    from ..fit_grid import rate_groups
+    from ..fit_problem import FitProblem
+    model = build_model(effect_names, values)
+    free = _free_of(effect_names)
+    active = list(range(len(model.recordings)))
+    problem = FitProblem(model, active, free)
+    x_hat = problem.x_of(values)
+    rows = []
+    for g in rate_groups(model.recordings, active):
+        rest = [i for i in active if i not in g]
+        sub = problem.subproblem(free, active=rest)
+        sol = sub.solve(x_hat, max_nfev=LORO_NFEV, tol=1e-6)
+        held = model.predict_many([sub.values_of(sol.x)], g)[0]
+        if held is None:
+            err = float("nan")
+        else:
+            e = np.concatenate([model.grids[i].measured_kPa - held[i] for i in g])
+            err = float(np.sqrt(np.mean(e * e)))
+        rows.append({"rate_mm_min": float(np.mean([model.recordings[i].rate_mm_min for i in g])),
+                     "rmse_kPa": err})
+    errs = np.array([r["rmse_kPa"] for r in rows], float)
+    return {"per_rate": rows, "rmse_kPa": float(np.sqrt(np.mean(errs ** 2))) if np.all(np.isfinite(errs))
+            else float("inf")}
+
+
+def _absorb_task(final_names, values, effect_name):
+    """Simulate ``effect_name`` at its plausible size on the final model, refit without it."""
+    import copy
+    from ..fit_problem import FitProblem
+    eff = get_effect(effect_name)
+    truth = dict(values)
+    truth.update(eff.plausible_values())
+    sim_model = build_model(list(final_names) + [effect_name], truth)
+    y_sim = sim_model(truth)
+    y_final = build_model(final_names, values)(values)
+    base = copy.copy(_base())
+    base.grids = [copy.copy(g) for g in base.grids]
+    for g, y in zip(base.grids, y_sim):
+        g.measured_kPa = np.asarray(y, float)
+        g.measured_median_kPa = np.asarray(y, float)
+    model = build_model(final_names, values, base=base)
+    free = _free_of(final_names)
+    problem = FitProblem(model, list(range(len(model.recordings))), free)
+    sol = problem.solve(problem.x_of(values), max_nfev=ABSORB_NFEV, tol=1e-8)
+    refit = problem.values_of(sol.x)
+    y_refit = model(refit)
+    return {"effect": effect_name, "refit": {k: float(refit[k]) for k in free},
+            "y_sim": [np.asarray(y) for y in y_sim], "y_final": [np.asarray(y) for y in y_final],
+            "y_refit": [np.asarray(y) for y in y_refit]}
+
+
+# --- running tasks ---------------------------------------------------------------------------
+
+class Runner:
+    """Runs tasks in this process (``workers=1``) or in a pool of processes."""
+
+    def __init__(self, card, recordings, *, segments, grid_points, free, workers: int = 1):
+        self.workers = max(1, int(workers))
+        _init_context(card, recordings, segments, grid_points, free)
+        self.pool = None
+        if self.workers > 1:
+            import multiprocessing as mp
+            method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+            self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context(method),
+                                            initializer=_init_context,
+                                            initargs=(card, recordings, segments, grid_points, free))
+
+    def map(self, fn, argsets: Sequence[tuple]) -> list:
+        if self.pool is None or len(argsets) <= 1:
+            return [fn(*a) for a in argsets]
+        futs = [self.pool.submit(fn, *a) for a in argsets]
+        return [f.result() for f in futs]
+
+    def close(self):
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.pool = None
+
+
+# --- screening -------------------------------------------------------------------------------
+
+@dataclass
+class Screened:
+    effect: str
+    delta_S: float
+    score: float
+    p_value: float
+    flagged_reduction: float
+    estimate: dict
+    note: str = ""
+
+    def as_dict(self) -> dict:
+        return {"effect": self.effect, "projected_rss_reduction": round(self.delta_S, 6),
+                "score": round(self.score, 3), "p_value": float(f"{self.p_value:.3g}"),
+                "projected_flagged_reduction": round(self.flagged_reduction, 4),
+                "estimate": {k: float(f"{v:.6g}") for k, v in self.estimate.items()},
+                **({"note": self.note} if self.note else {})}
+
+
+def _cell_rms(locator, model, keys) -> float:
+    """RMS over cells ``keys`` (rate, phase) of the replicate-mean residual of ``model``."""
+    if not keys:
+        return 0.0
+    m, _, _, _ = locator.cell_means(model)
+    vals = []
+    for rate, ph in keys:
+        for g in locator.groups:
+            if abs(locator.group_rate(g) - rate) <= 1e-9 * max(1.0, rate):
+                xs = [m[i][ph] for i in g if ph in m[i]]
+                if xs:
+                    vals.append(float(np.mean(xs)))
+    return float(np.sqrt(np.mean(np.square(vals)))) if vals else 0.0
+
+
+def screen(state: dict, candidates: Sequence[str], locator, flagged_keys, card, recordings) -> list[Screened]:
+    """Projected improvement of every candidate at the current optimum (module docstring, 1)."""
+    J = state["jacobian"]
+    r0 = state["residuals"]
+    w = state["w"]
+    owner = state["owner"]
+    active = sorted(set(owner.tolist()))
+    n, p = J.shape
+    q, _ = np.linalg.qr(J) if p else (np.zeros((n, 0)), None)
+    s2 = state["cost"] / max(n - p, 1)
+    scale = state["tau"] * s2
+    cur_model = build_model(state["effects"], state["values"])
+    y0 = cur_model(state["values"])
+    base_cells = _cell_rms(locator, y0, flagged_keys)
+    out = []
+    for name in candidates:
+        eff = get_effect(name)
+        why = eff.not_applicable(card, recordings)
+        if why:
+            out.append(Screened(name, 0.0, 0.0, 1.0, 0.0, {}, f"not applicable: {why}"))
+            continue
+        model = build_model(list(state["effects"]) + [name], state["values"])
+        cols, pars = [], []
+        for prm in eff.parameters:
+            v = dict(state["values"])
+            v.update(eff.null_values())
+            step = prm.plausible - prm.null
+            v[prm.name] = prm.plausible
+            try:
+                y = model(v)
+            except Exception:  # noqa: BLE001 - a failing candidate just scores zero
+                continue
+            dy = np.concatenate([y[i] - y0[i] for i in active])
+            cols.append(w * dy / step)
+            pars.append(prm)
+        est: dict[str, float] = {}
+        dS = 0.0
+        r_new = r0
+        while cols:
+            C = np.column_stack(cols)
+            Cp = C - q @ (q.T @ C)
+            beta, *_ = np.linalg.lstsq(Cp, r0, rcond=None)
+            # r = w (meas - y) and y grows by C beta / w: r_new = r0 - Cp beta
+            bad = [k for k, prm in enumerate(pars)
+                   if (prm.null <= prm.lower and beta[k] < 0) or (prm.null >= prm.upper and beta[k] > 0)]
+            if bad:
+                del cols[bad[0]], pars[bad[0]]
+                continue
+            fitted = Cp @ beta
+            dS = float(fitted @ fitted)
+            r_new = r0 - fitted
+            est = {prm.name: float(np.clip(prm.null + b, prm.lower, prm.upper)) for prm, b in zip(pars, beta)}
+            break
+        k = max(len(est), 1)
+        score = dS / scale if scale > 0 else 0.0
+        pval = float(_stats.chi2.sf(score, k)) if dS > 0 else 1.0
+        red = 0.0
+        if flagged_keys and dS > 0:
+            e_new = r_new / w
+            parts = dict(zip(active, np.split(e_new, np.cumsum([locator.grids[i].n_points for i in active])[:-1])))
+            model_new = [locator.grids[i].measured_kPa - parts[i] if i in parts else None
+                         for i in range(len(locator.grids))]
+            after = _cell_rms(locator, model_new, flagged_keys)
+            red = 1.0 - after / base_cells if base_cells > 0 else 0.0
+        out.append(Screened(name, dS, score, pval, red, est))
+    out.sort(key=lambda s: -s.delta_S)
+    return out
+
+
+def promising(screened: Sequence[Screened], limit: int = MAX_REFITS) -> list[Screened]:
+    keep = [s for s in screened if s.delta_S > 0 and s.p_value < SCREEN_ALPHA
+            and s.flagged_reduction >= SCREEN_FLAGGED_MIN]
+    return keep[:limit]
+
+
+# --- acceptance ------------------------------------------------------------------------------
+
+@dataclass
+class Assessment:
+    effect: str
+    fit: dict
+    delta_aic_eff: float
+    ci_excludes_null: bool
+    flagged_before_kPa: float
+    flagged_after_kPa: float
+    held_out_before: float | None = None
+    held_out_after: float | None = None
+    loro: dict | None = None
+    accepted: bool = False
+    reasons: list = field(default_factory=list)
+
+    @property
+    def flagged_reduction(self) -> float:
+        b = self.flagged_before_kPa
+        return 1.0 - self.flagged_after_kPa / b if b > 0 else 0.0
+
+    def passes_cheap(self) -> bool:
+        return not self.reasons
+
+    def as_dict(self) -> dict:
+        return {"effect": self.effect, "accepted": self.accepted,
+                "delta_aic_eff": _r(self.delta_aic_eff), "ci_excludes_no_effect": self.ci_excludes_null,
+                "flagged_cells_rms_kPa_before": _r(self.flagged_before_kPa),
+                "flagged_cells_rms_kPa_after": _r(self.flagged_after_kPa),
+                "held_out_rmse_before": _r(self.held_out_before), "held_out_rmse_after": _r(self.held_out_after),
+                "rmse_kPa_after": _r(self.fit.get("rmse_kPa")),
+                "parameters": {p: _r(self.fit["values"][p]) for p in get_effect(self.effect).parameter_names},
+                "rejected_because": list(self.reasons)}
+
+
+def _r(x, nd=6):
+    if x is None:
+        return None
+    x = float(x)
+    return float(f"{x:.{nd}g}") if math.isfinite(x) else None
+
+
+def assess(current: dict, cand: dict, effect: str, locator, flagged_keys) -> Assessment:
+    """The cheap acceptance criteria of a refitted candidate (module docstring, 3)."""
+    eff = get_effect(effect)
+    k = len(eff.parameters)
+    S0, S1 = current["cost"], cand["cost"]
+    daic = cand["n_eff"] * math.log(max(S1, 1e-300) / max(S0, 1e-300)) + 2.0 * k
+    excl = False
+    for prm in eff.parameters:
+        ci = cand["ci95"].get(prm.name)
+        if ci is not None and ci[0] is not None and ci[1] is not None and (ci[0] > prm.null or ci[1] < prm.null):
+            excl = True
+    before = _cell_rms(locator, current["model_kPa"], flagged_keys)
+    after = _cell_rms(locator, cand["model_kPa"], flagged_keys)
+    a = Assessment(effect, cand, daic, excl, before, after)
+    if not cand["converged"]:
+        a.reasons.append("the refit did not converge")
+    if daic > DELTA_AIC_MAX:
+        a.reasons.append(f"delta AIC (effective sample size) {daic:.1f} > {DELTA_AIC_MAX:g}")
+    if not excl:
+        a.reasons.append("the 95 % interval of its parameters includes 'no effect'")
+    if a.flagged_reduction < FLAGGED_REDUCTION:
+        a.reasons.append(f"the flagged cells' misfit falls by only {100 * a.flagged_reduction:.0f} % "
+                         f"(< {100 * FLAGGED_REDUCTION:.0f} %)")
+    return a
+
+
+def finish_assessment(a: Assessment, loro_before: dict, loro_after: dict) -> Assessment:
+    a.held_out_before = loro_before["rmse_kPa"]
+    a.held_out_after = loro_after["rmse_kPa"]
+    a.loro = loro_after
+    if not (a.held_out_after < a.held_out_before):
+        a.reasons.append(f"held-out rates are not predicted better ({a.held_out_after:.3g} vs "
+                         f"{a.held_out_before:.3g} kPa)")
+    a.accepted = not a.reasons
+    return a
+
+
+# --- identifiability -------------------------------------------------------------------------
+
+def absorption_entry(result: dict, locator, yardstick: dict, final: dict) -> dict | None:
+    """Turn an absorption simulation into a ``not_identifiable`` entry, or None (module docstring, 4)."""
+    visible = locator.map(_as_model(locator, result["y_sim"], result["y_final"]), **yardstick)
+    if not visible.significant:
+        return None
+    after = locator.map(_as_model(locator, result["y_sim"], result["y_refit"]), **yardstick)
+    if after.significant:
+        return None
+    shift, absorbed = {}, []
+    for name, v in result["refit"].items():
+        v0 = final["values"][name]
+        if v0 == 0:
+            continue
+        pct = 100.0 * (v / v0 - 1.0)
+        shift[name] = round(pct, 2)
+        se = final["stderr"].get(name)
+        big = abs(v - v0) > 2.0 * se if se else abs(pct) > 5.0
+        if big and abs(pct) >= 1.0:
+            absorbed.append(name)
+    if not absorbed:
+        return None
+    eff = get_effect(result["effect"])
+    worst = max(visible.significant, key=lambda c: abs(c.z))
+    return {"effect": result["effect"], "absorbed_by": absorbed, "parameter_shift_pct": shift,
+            "plausible_size": eff.plausible_values(),
+            "note": (f"at this size it would change the curves by up to {abs(worst.mean_residual_kPa):.2g} kPa "
+                     f"({worst.rate_mm_min:g} mm/min, {worst.phase}), but a refit of "
+                     f"{', '.join(absorbed)} follows it to within the noise")}
+
+
+def _as_model(locator, data, model):
+    """A map of ``data - model``: Locator.map maps measured - model, so feed data as the
+    reference through a shifted model (measured - (model + measured - data))."""
+    out = []
+    for i, g in enumerate(locator.grids):
+        if data[i] is None or model[i] is None:
+            out.append(None)
+            continue
+        out.append(g.measured_kPa - (np.asarray(data[i]) - np.asarray(model[i])))
+    return out
+
+
+def candidate_names(current: Sequence[str], only: Sequence[str] | None = None) -> list[str]:
+    names = list(only) if only else list(EFFECTS)
+    return [n for n in names if n not in current]
+
+
+def default_workers() -> int:
+    return 1 if (os.cpu_count() or 1) < 2 else 1
