@@ -42,9 +42,15 @@ def progress(quiet: bool):
 class Progress:
     def __init__(self, quiet: bool):
         self.quiet = quiet
+        # On a terminal the bar is redrawn in place; in a log (not a TTY) one line per stage.
+        self.live = bool(getattr(sys.stderr, "isatty", lambda: False)())
 
     def __call__(self, label: str, done: int, total: int) -> None:
         if self.quiet:
+            return
+        if not self.live:
+            if done >= total:
+                sys.stderr.write(f"{label}: {done}/{total} done\n")
             return
         width = 24
         filled = int(round(width * done / max(total, 1)))
