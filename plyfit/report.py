@@ -127,8 +127,8 @@ class Folder:
     notes: list[str] = field(default_factory=list)
 
 
-def load_folder(path: str | Path) -> Folder:
-    """Read a fit/diagnose or simulate output folder. Raises :class:`UsageError` when it is none."""
+def check_folder(path: str | Path) -> str:
+    """'fit' or 'simulate' for a plyfit output folder; :class:`UsageError` (exit 2) for anything else."""
     p = Path(path)
     if not p.exists():
         raise UsageError("folder not found; expected a plyfit fit, diagnose or simulate output folder",
@@ -140,8 +140,14 @@ def load_folder(path: str | Path) -> Folder:
     if not (has_fit or has_diag or has_sim):
         raise UsageError("not a plyfit output folder: no fit.json, diagnosis.json or simulation.json in it",
                          source=str(p))
-    if has_fit or has_diag:
-        return _load_fit_folder(p, has_fit, has_diag)
+    return "fit" if (has_fit or has_diag) else "simulate"
+
+
+def load_folder(path: str | Path) -> Folder:
+    """Read a fit/diagnose or simulate output folder. Raises :class:`UsageError` when it is none."""
+    p = Path(path)
+    if check_folder(p) == "fit":
+        return _load_fit_folder(p, (p / "fit.json").is_file(), (p / "diagnosis.json").is_file())
     return _load_sim_folder(p)
 
 
@@ -423,6 +429,8 @@ def rate_dependence(groups: list[dict]) -> list[dict]:
             vals = np.array([s[key] for s in specs], float)
             vals = vals[np.isfinite(vals)]
             sd_key = key.replace("_kPa", "_sd_kPa").replace("_mm", "_sd_mm")
+            if key == "d_peak_mm" and 2 * row["n_with_peak"] <= row["n"] and row["n"] > 1:
+                vals = vals[:0]   # a rate has a peak only when most of its curves have one
             row[key] = float(vals.mean()) if vals.size else float("nan")
             row[sd_key] = float(vals.std(ddof=1)) if vals.size > 1 else float("nan")
         if g["model_kPa"] is not None:
@@ -459,22 +467,26 @@ def _csv_num(v) -> str:
     return f"{v:.6g}" if np.isfinite(v) else ""
 
 
-def _model_interlayer(card):
-    """The card's h(x) for the report's own simulations (adaptive 48 segments for long h(x):
-    within ~0.05 % of the full h(x) at the peak, see plyfit.model)."""
+def _model_interlayer(card, fit: dict | None = None):
+    """The h(x) of the report's own simulations: the compression the fit says it used
+    (fit.json ``model.segments``), else the card's, with long h(x) compressed to 48 adaptive
+    segments (within ~0.05 % of the full h(x) at the peak, see plyfit.model)."""
+    seg = segments_used(fit or {})
+    if seg is not None and seg[0] < card.interlayer_full.n_segments:
+        return card.interlayer_full.compressed(seg[0], seg[1])
     il = card.interlayer
     if il.n_segments > 64:
         il = card.interlayer_full.compressed(48, "adaptive")
     return il
 
 
-def model_rate_line(card, rates_mm_min, travel_mm: float, n: int = 17) -> dict | None:
+def model_rate_line(card, rates_mm_min, travel_mm: float, n: int = 17, fit: dict | None = None) -> dict | None:
     """τ_p, d_p, τ_∞ of the fitted card at constant rates spanning the tested ones (one batched run)."""
     from .model import SlidingHistory, simulate_histories
     lo, hi = min(rates_mm_min) / 1.15, max(rates_mm_min) * 1.15
     grid = np.geomspace(lo, hi, n)
     hists = [SlidingHistory.constant(float(r), travel_mm) for r in grid]
-    curves = simulate_histories(card.material, card.parameters, _model_interlayer(card), hists,
+    curves = simulate_histories(card.material, card.parameters, _model_interlayer(card, fit), hists,
                                 card.options, points=400)
     feats = [curve_features(c.displacement_mm, c.shear_stress_kPa) for c in curves]
     return {"rate_mm_min": grid, **{k: np.array([f[k] for f in feats]) for k in FEATURES}}
@@ -570,7 +582,7 @@ def loro_rows(fit: dict, groups: list[dict]) -> list[dict]:
     return rows
 
 
-def loro_overlays(card, rows: list[dict]) -> list[dict]:
+def loro_overlays(card, rows: list[dict], fit: dict | None = None) -> list[dict]:
     """Predicted curves of the left-out rates, when the entries carry the refit's parameters."""
     from .model import Parameters, SlidingHistory, simulate_histories
     out = []
@@ -583,7 +595,7 @@ def loro_overlays(card, rows: list[dict]) -> list[dict]:
             if k in vals and parameter_value(v) is not None:
                 vals[k] = parameter_value(v)
         travel = float(g["d_mm"][-1])
-        c = simulate_histories(card.material, Parameters.from_mapping(vals), _model_interlayer(card),
+        c = simulate_histories(card.material, Parameters.from_mapping(vals), _model_interlayer(card, fit),
                                [SlidingHistory.constant(r["rate_mm_min"], travel)], card.options, points=400)[0]
         out.append({"rate_mm_min": r["rate_mm_min"], "d_mm": g["d_mm"], "mean_kPa": g["mean_kPa"],
                     "model_kPa": g["model_kPa"],
@@ -921,6 +933,10 @@ def _sec_parameters(folder: Folder, a: "Analysis", figures) -> str:
                         + [_e(_fmt(t1[name])), _e(f"{val / t1[name]:.3g}")])
     if rows:
         cap = "Fitted parameters" if folder.kind == "fit" else "Parameters of the simulation"
+        if folder.kind == "simulate":   # no uncertainty columns for a simulation
+            keep = [i for i, h in enumerate(head) if h not in ("Std. error", "Rel. s.e.", "95 % profile interval", "Flags")]
+            head = [head[i] for i in keep]
+            rows = [[r[i] for i in keep] for r in rows]
         out.append(_table(head, rows, cls="num", raw=True, caption=cap))
         if paper_vals:
             rm = _num(paper.get("rmse_kPa"))
@@ -978,7 +994,7 @@ def _sec_rate(folder: Folder, a: "Analysis", figures) -> str:
         row = [_fmt(r["rate_mm_min"]), str(r["n"]),
                pm("tau_p_kPa", "tau_p_sd_kPa"), pm("d_peak_mm", "d_peak_sd_mm"), pm("tau_inf_kPa", "tau_inf_sd_kPa")]
         if folder.kind == "fit":
-            row[3] += f" ({r['n_with_peak']}/{r['n']} with a peak)" if r["n_with_peak"] < r["n"] and np.isfinite(r["d_peak_mm"]) else ""
+            row[3] += f" ({r['n_with_peak']}/{r['n']} with a peak)" if 0 < r["n_with_peak"] < r["n"] else ""
             row += [_fmt(r["model_tau_p_kPa"]),
                     _fmt(r["model_d_peak_mm"]) if np.isfinite(r["model_d_peak_mm"]) else "no peak",
                     _fmt(r["model_tau_inf_kPa"])]
@@ -1220,7 +1236,7 @@ def analyse(folder: Folder) -> Analysis:
     if simulable and a.groups and not card.effects:
         try:
             travel = float(np.median([g["d_mm"][-1] for g in a.groups]))
-            a.dense = model_rate_line(card, [g["rate_mm_min"] for g in a.groups], travel)
+            a.dense = model_rate_line(card, [g["rate_mm_min"] for g in a.groups], travel, fit=fit)
         except PlyfitError as exc:
             a.notes.append(f"the fitted card could not be simulated for the rate line ({exc}).")
     if folder.kind == "fit":
@@ -1361,7 +1377,7 @@ def _draw_all(folder: Folder, a: Analysis, add) -> None:
     # 4. rate dependence
     if a.rate_rows:
         cap = ("Peak stress τ_p, displacement at the peak d_p and long-time stress τ_∞ against the sliding rate: "
-               "open circles each specimen, squares the mean ±1 s.d.")
+               + ("one simulated curve per rate" if sim else "open circles each specimen, squares the mean ±1 s.d."))
         if a.dense is not None:
             cap += "; dashed line the fitted card simulated at constant rates, crosses the model the fit used"
         elif not sim:
@@ -1377,7 +1393,7 @@ def _draw_all(folder: Folder, a: Analysis, add) -> None:
         overlays = []
         if folder.card is not None and not folder.card.effects:
             try:
-                overlays = loro_overlays(folder.card, a.loro)
+                overlays = loro_overlays(folder.card, a.loro, fit)
             except PlyfitError as exc:
                 a.notes.append(f"leave-one-rate-out predictions could not be simulated ({exc}).")
         add("loro", "Leave-one-rate-out", "RMSE of each rate in the joint fit (grey) and when that rate was left out "

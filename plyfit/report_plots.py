@@ -29,12 +29,20 @@ DISP_LABEL = "Displacement d [mm]"
 RATE_LABEL = "Sliding rate V [mm/min]"
 
 
+RATE_PALETTE = ("#1f3b99", "#2a9d8f", "#8a9a1b", "#e08a12", "#c1272d")  # blue .. red, all dark enough for paper
+
+
 def rate_colours(rates: Sequence[float]) -> dict[float, tuple]:
-    """One colour per distinct rate, slow to fast along 'plasma' (dark blue .. orange, no yellow)."""
+    """One colour per distinct rate, slow (blue) to fast (red), neighbours clearly different.
+
+    Up to five rates take well-separated colours of :data:`RATE_PALETTE`; more rates fall back
+    to 'plasma' (dark blue .. orange, no near-white yellow).
+    """
     uniq = sorted(set(float(r) for r in rates))
+    if len(uniq) <= len(RATE_PALETTE):
+        idx = np.round(np.linspace(0, len(RATE_PALETTE) - 1, len(uniq))).astype(int) if len(uniq) > 1 else [0]
+        return {r: matplotlib.colors.to_rgba(RATE_PALETTE[i]) for r, i in zip(uniq, idx)}
     cmap = plt.get_cmap("plasma")
-    if len(uniq) == 1:
-        return {uniq[0]: cmap(0.0)}
     return {r: cmap(0.78 * i / (len(uniq) - 1)) for i, r in enumerate(uniq)}
 
 
@@ -66,8 +74,9 @@ def fig_measured_vs_model(groups: list[dict], title: str = "", measured_label: s
         for g in groups:
             c = cols[float(g["rate_mm_min"])]
             n = g["n"]
+            count = "" if measured_label == "simulated" else (f" ({n} tests)" if n > 1 else " (1 test)")
             h, = ax.plot(g["d_mm"], g["mean_kPa"], "-", color=c, lw=1.6,
-                         label=f"{_rate_label(g['rate_mm_min'])}" + (f" ({n} tests)" if n > 1 else " (1 test)"))
+                         label=f"{_rate_label(g['rate_mm_min'])}{count}")
             handles.append(h)
             if g.get("sd_kPa") is not None and n > 1:
                 any_band = True
@@ -79,8 +88,9 @@ def fig_measured_vs_model(groups: list[dict], title: str = "", measured_label: s
         # line styles explained once, rates by colour: a short legend outside the data
         from matplotlib.lines import Line2D
         from matplotlib.patches import Patch
-        handles.append(Line2D([], [], color="0.2", lw=1.6, label=f"{measured_label}" +
-                              (" (replicate mean)" if any_band else "")))
+        if any_model or any_band:
+            handles.append(Line2D([], [], color="0.2", lw=1.6, label=f"{measured_label}" +
+                                  (" (replicate mean)" if any_band else "")))
         if any_band:
             handles.append(Patch(color="0.2", alpha=0.22, lw=0, label="±1 s.d. of the replicates"))
         if any_model:
@@ -171,10 +181,16 @@ def fig_rate_dependence(rows: list[dict], dense: dict | None, measured_label: st
                   ("d_peak_mm", "Displacement at peak d_p [mm]", "d_p"),
                   ("tau_inf_kPa", "Long-time shear stress τ_∞ [kPa]", "τ_∞")]
     rates = [r["rate_mm_min"] for r in rows]
+    simulated = measured_label == "simulated"
     with plt.rc_context(FONT):
         fig = plt.figure(figsize=(10.5, 3.6), layout="constrained")
         axes = fig.subplots(1, 3)
         for ax, (key, ylabel, short) in zip(axes, quantities):
+            if simulated:   # one curve per rate: the values themselves, joined
+                m = np.array([r[key] for r in rows], float)
+                ax.plot(rates, m, "o-", color="C0", ms=5, lw=1.2, label="simulated")
+                _rate_axis(ax, rates, ylabel)
+                continue
             first = True
             for r in rows:
                 ys = [s[key] for s in r["specimens"] if np.isfinite(s[key])]
@@ -199,14 +215,7 @@ def fig_rate_dependence(rows: list[dict], dense: dict | None, measured_label: st
                 ax.plot(np.array(rates)[okm], mod[okm], "x", color="k", ms=6, mew=1.5,
                         ls="none" if dense is not None else "--",
                         label="model at the tested rates")
-            ax.set_xscale("log")
-            ax.set_xticks(rates)
-            ax.set_xticklabels([f"{r:g}" for r in rates])
-            ax.minorticks_off()
-            ax.set_xlabel(RATE_LABEL)
-            ax.set_ylabel(ylabel)
-            ax.set_ylim(bottom=0)
-            ax.grid(alpha=0.3)
+            _rate_axis(ax, rates, ylabel)
         axes[1].set_title("no marker for a curve without a distinct peak (plateau)", fontsize=7.5,
                           color="0.35")
         handles, labels = [], []
@@ -217,6 +226,17 @@ def fig_rate_dependence(rows: list[dict], dense: dict | None, measured_label: st
                     labels.append(l)
         axes[0].legend(handles, labels, frameon=False, fontsize=7.5, loc="lower right")
     return fig
+
+
+def _rate_axis(ax, rates, ylabel):
+    ax.set_xscale("log")
+    ax.set_xticks(rates)
+    ax.set_xticklabels([f"{r:g}" for r in rates])
+    ax.minorticks_off()
+    ax.set_xlabel(RATE_LABEL)
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
 
 
 # --------------------------------------------------------------------------- parameters
@@ -264,6 +284,10 @@ def fig_states(time_s, za, zd, zs, h_um: float, rate_mm_min: float) -> Figure:
         ax.set_xlim(left=0)
         ax.grid(alpha=0.3)
         ax.legend(frameon=False, loc="center right")
+        if not np.nanmax(zs) > 1e-6:
+            ax.text(0.03, 0.7, "τ₁₂ stays below τ_c2 in this layer: the kinetics never\n"
+                    "start (slip onset at τ_c2), so all chains stay active", transform=ax.transAxes,
+                    ha="left", va="center", fontsize=8.5, color="0.25")
         ax.set_title(f"States at V = {rate_mm_min:g} mm/min, h = {h_um:.3g} µm (like Fig. 6)")
     return fig
 
@@ -458,7 +482,9 @@ def fig_title_page(title: str, lines: list[str], table: list[list[str]] | None =
         if table:
             ax = fig.add_axes([0.07, 0.05, 0.86, max(0.1, y - 0.08)])
             ax.set_axis_off()
-            tb = ax.table(cellText=table, colLabels=col_labels, loc="upper left", cellLoc="left")
+            ncol = len(table[0])
+            tb = ax.table(cellText=table, colLabels=col_labels, loc="upper left", cellLoc="left",
+                          colWidths=[1.0 / ncol] * ncol)
             tb.auto_set_font_size(False)
             tb.set_fontsize(7.5)
             tb.scale(1.0, 1.35)

@@ -441,14 +441,43 @@ def test_read_only_output_refused(tmp_path, fit_dir, capsys):
 
 # --------------------------------------------------------------------------- real fit output
 
-def test_real_fit_folder_if_fit_command_exists(tmp_path):
-    """When `plyfit fit` exists, a real (small) fit folder must report without notes about
-    contract keys; skipped before the fit command lands."""
+def test_real_fit_folder(tmp_path):
+    """A real (small, fast) `plyfit fit` folder: complete, so the report has no notes; the
+    leave-one-rate-out curves the report re-simulates from the refitted parameters reproduce the
+    RMSE the fit engine computed (two independent code paths)."""
     try:
         import plyfit.cli.fit  # noqa: F401
     except ModuleNotFoundError:
         pytest.skip("plyfit fit is not available yet")
-    pytest.skip("covered by the README example; too slow for the default run")
+    from plyfit import report as R
+    out = tmp_path / "fit_small"
+    files = [str(ROOT / "sample_data" / "c_peek" / f) for f in ("V5_1.csv", "V25_1.csv", "V125_1.csv")]
+    rc = main(["fit", str(CONFIGS / "c_peek.yaml"), *files, "--out", str(out), "--starts", "0",
+               "--no-profiles", "--segments", "16", "--quiet"])
+    assert rc == 0
+    rep = R.build_report(out)
+    assert rep.notes == []
+    c = check_html(rep.html)
+    assert_self_contained(rep.html, c)
+    assert rep.figures == ["correlation", "overview", "per_rate", "rate", "states", "slip", "interlayer", "loro"]
+    fit = json.loads((out / "fit.json").read_text())
+    head, rows = table_of(rep.html, "Fitted parameters")
+    values = {r[0].split("(")[1].rstrip(")"): float(r[2]) for r in rows if "(" in r[0]}
+    for name, p in fit["parameters"].items():
+        assert values[name] == pytest.approx(p["value"], rel=5e-4)
+    plain = html_text(rep.html)
+    for r in fit["recordings"]:
+        assert r["sha256"][:12] in plain and r["specimen"] in plain
+    assert fit["command"].split()[0] in plain and fit["date"] in plain
+    # the predicted curves drawn for leave-one-rate-out against the fit's own numbers
+    folder = R.load_folder(out)
+    a = R.analyse(folder)
+    overlays = R.loro_overlays(folder.card, a.loro, folder.fit)
+    assert len(overlays) == len(fit["leave_one_rate_out"]) == 3
+    for ov, row in zip(overlays, a.loro):
+        reps = row["group"]["replicates"]
+        res = np.concatenate([r["measured_kPa"] - np.interp(r["d_mm"], ov["d_mm"], ov["predicted_kPa"]) for r in reps])
+        assert np.sqrt(np.mean(res ** 2)) == pytest.approx(row["rmse_left_out_kPa"], rel=0.03, abs=0.02)
 
 
 # --------------------------------------------------------------------------- headless browser

@@ -10,7 +10,7 @@ import typer
 
 from ..errors import UsageError
 from ..outputs import write_atomic
-from ..report import RATE_CSV, REPORT_HTML, build_report
+from ..report import RATE_CSV, REPORT_HTML, build_report, check_folder
 from .app import app
 
 
@@ -34,15 +34,16 @@ def report_cmd(
     On a `plyfit simulate --out` folder it shows the simulated curves and states.
     Existing report files are replaced atomically.
     """
+    check_folder(folder)  # a missing or non-plyfit folder is refused first (exit 2)
     html_path = Path(out) if out is not None else Path(folder) / REPORT_HTML
-    rep = build_report(folder, pdf=pdf)  # refuses a missing or non-plyfit folder first (exit 2)
-    target_dir = html_path.parent if str(html_path.parent) else Path(".")
+    target_dir = html_path.parent
     if html_path.is_dir():
         raise UsageError("--out is a folder; expected the HTML file to write", source=str(html_path))
     if not target_dir.is_dir():
         raise UsageError(f"folder {target_dir} does not exist", source=str(html_path))
     if not (os.access(target_dir, os.W_OK) and target_dir.stat().st_mode & 0o222):
         raise UsageError(f"output location {target_dir} is read-only", source=str(html_path))
+    rep = build_report(folder, pdf=pdf)
     pdf_path = html_path.with_suffix(".pdf")
     csv_path = target_dir / RATE_CSV
     umask = os.umask(0)
