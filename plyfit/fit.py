@@ -91,6 +91,7 @@ class FitResult:
     n_points: int
     n_eff: float
     tau: float
+    n_eff_parameters: dict[str, float | None]
     uncertainty_method: str
     active: list[int]
     model_kPa: list[np.ndarray | None]
@@ -323,11 +324,13 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
         cost = problem.cost_of(r)
         ess = effective_sample_size(problem, r)
         J = None
+        s2 = cost / max(problem.n - problem.p, 1)
         cov = {"se_x": np.full(problem.p, np.nan), "correlation": None, "cov_x": None,
-               "scale": ess["tau"] * cost / max(problem.n - problem.p, 1), "condition": math.inf}
+               "scale_x": np.full(problem.p, ess["tau_weighted"] * s2), "condition": math.inf,
+               "n_eff_x": np.full(problem.p, ess["n_eff"])}
         if uncertainty or profiles:
             J = problem.jacobian(x_hat, central=True)
-            cov = covariance(problem, J, cost, ess["tau"])
+            cov = covariance(problem, J, r, cost, ess)
             if cov["cov_x"] is None:
                 warnings.append("the Jacobian is (nearly) singular: some parameters are not "
                                 "determined by these recordings; standard errors not available")
@@ -353,7 +356,7 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
                 if name not in problem.free:
                     continue
                 j = problem.free.index(name)
-                pr = profile(problem, x_hat, cost, j, se_x[j], cov["scale"], q, cov_x=cov["cov_x"],
+                pr = profile(problem, x_hat, cost, j, se_x[j], cov["scale_x"][j], q, cov_x=cov["cov_x"],
                              progress=step)
                 prof[name] = pr
                 if pr.get("better") is not None:
@@ -428,7 +431,8 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
                     tick("leave-one-rate-out", k, len(groups))
                     rest = [i for i in active if i not in g]
                     sub = problem.subproblem(problem.free, active=rest)
-                    tol_sub = float(min(1e-4, max(1e-9, 0.01 * cov["scale"] / max(cost, 1e-300))))
+                    tol_sub = float(min(1e-4, max(1e-9, 0.01 * float(np.min(cov["scale_x"]))
+                                                  / max(cost, 1e-300))))
                     s_sub = sub.solve(x_hat, max_nfev=15, tol=tol_sub)
                     held = predictor.predict_many([sub.values_of(s_sub.x)], g)[0]
                     if held is None:
@@ -465,6 +469,9 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
         correlation=corr, converged=converged, message=message, cost=cost,
         rmse_kPa=_rmse(all_res), weighted_rmse_kPa=math.sqrt(cost / problem.n),
         n_points=problem.n, n_eff=float(ess["n_eff"]), tau=float(ess["tau"]),
+        n_eff_parameters={n: (float(cov["n_eff_x"][problem.free.index(n)])
+                              if n in problem.free and np.isfinite(cov["n_eff_x"][problem.free.index(n)])
+                              else None) for n in values},
         uncertainty_method=UNCERTAINTY_METHOD, active=active, model_kPa=model_kpa,
         residual_kPa=res_kpa, recordings=rec_rows, x=np.asarray(x_hat), jacobian=J,
         weighted_residuals=r, point_recording=problem.owner, starts=starts, paper_init=paper,

@@ -70,6 +70,7 @@ def fit_document(result: FitResult, predictor, *, card_path: str | None = None,
                      "ci95_method": result.ci95_method.get(n), "free": n in result.free,
                      "at_bound": result.at_bound.get(n, False),
                      "identifiable": result.identifiable.get(n, True),
+                     "n_eff": result.n_eff_parameters.get(n),
                      "lower": s.lower, "upper": s.upper, "unit": s.unit, "log_scale": s.log}
     corr = result.correlation
     card = getattr(predictor, "card", None)

@@ -1,0 +1,342 @@
+"""The fit engine: recovery of known truths, honest intervals, multi-start, flags, weights.
+
+Data are synthetic (tests/test_fit_synth.py: full h(x), twice the time resolution, tester
+sampling), so the fit (48 or 96 adaptive segments, default steps, binned grid) never sees
+its own output. Runtime about 60-90 s on 2 cores.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from plyfit.errors import ComputationError, UsageError
+from plyfit.fit import BasePredictor, ParameterSpec, Predictor, fit
+from plyfit.fit_batch import evaluate_jobs, set_stacking, stacking_enabled
+from plyfit.fit_grid import build_grid, point_weights, rate_groups
+from plyfit.fit_predictor import base_specs, resolve_names
+from plyfit.fit_uncertainty import integrated_autocorrelation_time
+from plyfit.recording import Recording
+from test_fit_synth import ar1, synthetic_recordings
+
+NAMES = ("G_Pa", "k_min_per_s", "a", "m")
+SMALL_PLAN = ((5.0, 1), (25.0, 1), (60.0, 1), (125.0, 1))
+
+
+def rel_err(result, truth):
+    return {n: result.values[n] / getattr(truth, n) - 1.0 for n in NAMES}
+
+
+def off_start_specs(truth, factors):
+    """The default specs (bounds around the truth) started at truth * factor."""
+    return [s.with_value(getattr(truth, s.name) * factors.get(s.name, 1.0)) for s in base_specs(truth)]
+
+
+# --------------------------------------------------------------------------- building blocks
+
+def test_grid_bins_average_noise_and_model_alike():
+    rng = np.random.default_rng(1)
+    t = np.linspace(0.0, 10.0, 4001)
+    d = 0.5 * t
+    noise = rng.normal(0.0, 1.0, t.size)
+    rec = Recording(t, d, 20.0 + noise, 30.0)
+    g = build_grid(rec, 100)
+    assert g.n_points == 100
+    assert abs(np.mean(g.count) - 40.01) < 0.1
+    # white noise averages out: bin means scatter with sd 1/sqrt(40)
+    assert abs(np.std(g.measured_kPa - 20.0) * math.sqrt(40.0) - 1.0) < 0.2
+    # the same operator applied to a linear function gives its value at the bin's mean time
+    lin = 3.0 + 2.0 * g.sample_time_s
+    assert np.allclose(g.average(lin), 3.0 + 2.0 * g.time_s, atol=1e-12)
+    # bins are uniform in displacement
+    assert np.allclose(np.diff(g.displacement_mm), 0.05, atol=1e-3)
+
+
+def test_sparse_recording_keeps_every_sample():
+    t = np.linspace(0, 1, 30)
+    rec = Recording(t, t, np.sin(t), 60.0)
+    g = build_grid(rec, 160)
+    assert g.n_points == 30 and np.allclose(g.measured_kPa, np.sin(t))
+
+
+def test_each_rate_group_gets_equal_total_weight(peek_card):
+    recs = synthetic_recordings(peek_card, peek_card.parameters, plan=((5.0, 3), (25.0, 1), (125.0, 2)),
+                                travel_mm=1.0)
+    grids = [build_grid(r, 50) for r in recs]
+    w, info = point_weights(recs, grids, range(len(recs)))
+    groups = rate_groups(recs)
+    totals = [sum(w[i] ** 2 * grids[i].n_points for i in g) for g in groups]
+    assert [len(g) for g in groups] == [3, 1, 2]
+    assert np.allclose(totals, totals[0])
+    # normalised: mean squared weight 1
+    assert abs(sum(w[i] ** 2 * grids[i].n_points for i in w) / sum(g.n_points for g in grids) - 1) < 1e-12
+
+
+def test_stacked_evaluation_equals_one_call_per_parameter_set(peek_card):
+    recs = synthetic_recordings(peek_card, peek_card.parameters, plan=SMALL_PLAN, travel_mm=1.5)
+    pred = BasePredictor(peek_card, recs)
+    sets = [dict(G_Pa=400.0 * (1 + 0.2 * k), k_min_per_s=0.5 + 0.1 * k, a=4.0, m=1.5 + 0.2 * k)
+            for k in range(4)]
+    jobs = [pred.model_inputs(v) for v in sets]
+    assert stacking_enabled()
+    stacked = evaluate_jobs(jobs, common_steps=True)
+    set_stacking(False)
+    try:
+        plain = evaluate_jobs(jobs, common_steps=True)
+    finally:
+        set_stacking(True)
+    for a, b in zip(stacked, plain):
+        for ta, tb in zip(a, b):
+            assert np.allclose(ta.shear_stress_Pa, tb.shear_stress_Pa, rtol=1e-10, atol=1e-6)
+
+
+def test_replicates_at_one_rate_share_one_history(peek_card):
+    recs = synthetic_recordings(peek_card, peek_card.parameters, plan=((25.0, 3), (125.0, 2)), travel_mm=1.0)
+    pred = BasePredictor(peek_card, recs)
+    assert len(pred.histories) == 2
+    assert pred.history_of == [0, 0, 0, 1, 1]
+
+
+def test_autocorrelation_time_of_ar1_noise():
+    """tau = (1 + rho) / (1 - rho) for AR(1); 1 for white noise."""
+    rng = np.random.default_rng(7)
+    white = [integrated_autocorrelation_time(rng.normal(size=4000)) for _ in range(5)]
+    assert all(0.8 < w < 1.6 for w in white)
+    rho = 0.8
+    taus = [integrated_autocorrelation_time(ar1(rng, 20000, rho, 1.0)) for _ in range(5)]
+    assert abs(np.mean(taus) / ((1 + rho) / (1 - rho)) - 1) < 0.15
+
+
+def test_free_names_accept_short_and_full_names(peek_card):
+    specs = base_specs(peek_card.parameters)
+    assert resolve_names("G,k_min,a,m", specs) == list(NAMES)
+    assert resolve_names(["m", "G_Pa", "m"], specs) == ["m", "G_Pa"]
+    with pytest.raises(UsageError, match="unknown parameter 'Gx'"):
+        resolve_names("Gx,m", specs)
+
+
+def test_parameter_spec_checks_its_bounds():
+    with pytest.raises(UsageError, match="outside its bounds"):
+        ParameterSpec("x", 5.0, 1.0, 2.0)
+    with pytest.raises(UsageError, match="lower bound > 0"):
+        ParameterSpec("x", 0.0, -1.0, 2.0, log=True)
+    s = ParameterSpec("off", 0.0, -1.0, 1.0, log=False)
+    assert s.from_x(s.to_x(0.3)) == pytest.approx(0.3)
+
+
+# --------------------------------------------------------------------------- recovery
+
+def test_noise_free_recovery_within_half_a_percent(peek_card):
+    """Data from the full h(x) at twice the time resolution; fit with 96 adaptive segments."""
+    truth = peek_card.parameters
+    recs = synthetic_recordings(peek_card, truth, plan=((5.0, 1), (25.0, 1), (40.0, 1), (60.0, 1), (125.0, 1)))
+    specs = off_start_specs(truth, {"G_Pa": 1.6, "k_min_per_s": 0.5, "a": 2.5, "m": 0.8})
+    res = fit(BasePredictor(peek_card, recs, segments=96, specs=specs), n_starts=8,
+              profiles=False, leave_one_rate_out=False)
+    assert res.converged
+    err = rel_err(res, truth)
+    assert max(abs(e) for e in err.values()) < 0.005, err
+    assert res.rmse_kPa < 0.05
+
+
+def test_lmpaek_noise_free_recovery(lmpaek_card):
+    truth = lmpaek_card.parameters
+    recs = synthetic_recordings(lmpaek_card, truth, plan=SMALL_PLAN, travel_mm=3.0)
+    res = fit(BasePredictor(lmpaek_card, recs, segments=96), n_starts=0, profiles=False,
+              leave_one_rate_out=False)
+    err = rel_err(res, truth)
+    assert max(abs(e) for e in err.values()) < 0.005, err
+
+
+def test_noisy_data_truth_inside_the_95_intervals_and_within_5_percent(peek_card):
+    """White + AR(1) noise (rho = 0.98 per sample): the intervals must account for it."""
+    truth = peek_card.parameters
+    recs = synthetic_recordings(peek_card, truth, white_kPa=0.5, ar_kPa=0.5, rho=0.98, seed=104)
+    res = fit(BasePredictor(peek_card, recs), n_starts=6, leave_one_rate_out=False)
+    assert res.converged
+    for n in NAMES:
+        lo, hi = res.ci95[n]
+        assert lo <= getattr(truth, n) <= hi, (n, res.ci95[n])
+        assert abs(res.values[n] / getattr(truth, n) - 1) < 0.05, (n, res.values[n])
+        assert res.ci95_method[n] == "profile" and res.identifiable[n] and not res.at_bound[n]
+    # the residuals are correlated: far fewer effective points than grid points
+    assert res.n_eff < 0.3 * res.n_points
+    # and the stated uncertainty is not absurdly wide either (noise is small)
+    assert res.stderr["G_Pa"] / res.values["G_Pa"] < 0.03
+
+
+def test_ignoring_autocorrelation_would_give_too_narrow_intervals(peek_card):
+    """The reported standard errors exceed the i.i.d. ones by about sqrt(tau)."""
+    truth = peek_card.parameters
+    recs = synthetic_recordings(peek_card, truth, plan=SMALL_PLAN, white_kPa=0.2, ar_kPa=0.5,
+                                rho=0.98, seed=3, travel_mm=3.0)
+    res = fit(BasePredictor(peek_card, recs), n_starts=0, profiles=False, leave_one_rate_out=False)
+    J, r = res.jacobian, res.weighted_residuals
+    s2 = float(r @ r) / (r.size - J.shape[1])
+    naive = np.sqrt(np.diag(s2 * np.linalg.inv(J.T @ J)))
+    se_x = np.sqrt(np.diag(res.covariance_x))
+    assert np.all(se_x > 2.0 * naive)
+
+
+# --------------------------------------------------------------------------- multi-start
+
+class SineToy(Predictor):
+    """A toy predictor with many local minima: y = A sin(omega t) (fit omega, A)."""
+
+    def __init__(self, omega0=0.8):
+        super().__init__()
+        t = np.linspace(0.0, 10.0, 400)
+        self.recordings = [Recording(t, t, 2.0 * np.sin(3.0 * t), 6.0)]
+        self.grids = [build_grid(r, 200) for r in self.recordings]
+        self.specs = [ParameterSpec("omega", omega0, 0.3, 10.0, spread=4.0),
+                      ParameterSpec("A", 1.0, 0.1, 10.0)]
+        self.calls = 0
+
+    def __call__(self, values):
+        self.calls += 1
+        if values["omega"] > 9.0:
+            raise ComputationError("toy model fails here")   # the objective must not raise
+        g = self.grids[0]
+        return [g.average(values["A"] * np.sin(values["omega"] * g.sample_time_s))]
+
+
+def test_multistart_finds_the_global_minimum_from_a_poor_start():
+    single = fit(SineToy(), n_starts=0, profiles=False, leave_one_rate_out=False)
+    assert abs(single.values["omega"] - 3.0) > 0.1        # the start really is poor
+    multi = fit(SineToy(), n_starts=24, n_refine=4, seed=1, profiles=False, leave_one_rate_out=False)
+    assert abs(multi.values["omega"] - 3.0) < 1e-4
+    assert abs(multi.values["A"] - 2.0) < 1e-4
+    assert multi.cost < 1e-8 < single.cost
+
+
+def test_same_seed_same_result_and_model_failures_are_penalised():
+    a = fit(SineToy(omega0=8.5), n_starts=16, seed=5, profiles=False, leave_one_rate_out=False)
+    b = fit(SineToy(omega0=8.5), n_starts=16, seed=5, profiles=False, leave_one_rate_out=False)
+    assert a.values == b.values and a.starts == b.starts
+    assert a.converged
+    # some screened points fell where the toy model fails: penalised, not raised
+    from plyfit.fit_problem import PENALTY_KPA
+    assert any(s["screen_cost"] >= 0.5 * PENALTY_KPA ** 2 for s in a.starts)
+
+
+def test_poor_card_values_on_the_real_model(peek_card):
+    truth = peek_card.parameters
+    recs = synthetic_recordings(peek_card, truth, plan=SMALL_PLAN, travel_mm=3.0)
+    specs = off_start_specs(truth, {"G_Pa": 0.2, "k_min_per_s": 10.0, "a": 0.05, "m": 3.0})
+    res = fit(BasePredictor(peek_card, recs, specs=specs), n_starts=12, profiles=False,
+              leave_one_rate_out=False)
+    assert max(abs(e) for e in rel_err(res, truth).values()) < 0.01
+
+
+# --------------------------------------------------------------------------- options and flags
+
+def test_free_subset_keeps_the_others_fixed(peek_card):
+    truth = peek_card.parameters
+    recs = synthetic_recordings(peek_card, truth, plan=SMALL_PLAN, travel_mm=3.0)
+    specs = off_start_specs(truth, {"G_Pa": 1.5, "m": 0.7, "a": 1.3})
+    res = fit(BasePredictor(peek_card, recs, specs=specs), free="G,m", n_starts=4, profiles=False,
+              leave_one_rate_out=False)
+    assert res.free == ["G_Pa", "m"]
+    assert res.values["a"] == pytest.approx(truth.a * 1.3, rel=1e-12)          # kept, wrong on purpose
+    assert res.values["k_min_per_s"] == pytest.approx(truth.k_min_per_s, rel=1e-12)
+    assert res.stderr["a"] is None and res.ci95["a"] is None and res.ci95_method["a"] == "fixed"
+    assert res.jacobian.shape[1] == 2
+    # with a wrong a fixed, G and m absorb it: they no longer match the truth
+    assert abs(res.values["m"] / truth.m - 1) > 0.005
+
+
+def test_robust_fit_resists_load_cell_spikes(peek_card):
+    truth = peek_card.parameters
+    recs = synthetic_recordings(peek_card, truth, plan=SMALL_PLAN, travel_mm=3.0, white_kPa=0.1, seed=2)
+    rng = np.random.default_rng(9)
+    for r in recs:
+        idx = rng.choice(r.n_points, size=max(1, r.n_points // 25), replace=False)
+        r.shear_stress_kPa[idx] += 40.0
+    plain = fit(BasePredictor(peek_card, recs), n_starts=0, profiles=False, leave_one_rate_out=False)
+    robust = fit(BasePredictor(peek_card, recs), n_starts=0, robust=True, profiles=False,
+                 leave_one_rate_out=False)
+    e_plain = max(abs(e) for e in rel_err(plain, truth).values())
+    e_rob = max(abs(e) for e in rel_err(robust, truth).values())
+    assert e_rob < 0.02 and e_rob < 0.5 * e_plain
+    assert robust.settings["loss"] == "soft_l1"
+
+
+def test_parameter_at_a_bound_is_flagged(peek_card):
+    truth = peek_card.parameters
+    recs = synthetic_recordings(peek_card, truth, plan=SMALL_PLAN, travel_mm=3.0)
+    specs = [ParameterSpec("G_Pa", truth.G_Pa * 1.5, truth.G_Pa * 1.4, truth.G_Pa * 3.0, unit="Pa")]
+    specs += [s for s in base_specs(truth) if s.name != "G_Pa"]
+    res = fit(BasePredictor(peek_card, recs, specs=specs), n_starts=0, profiles=False,
+              leave_one_rate_out=False)
+    assert res.at_bound["G_Pa"] and not res.at_bound["m"]
+    assert res.values["G_Pa"] == pytest.approx(truth.G_Pa * 1.4, rel=1e-3)
+    assert any("G_Pa" in w and "bound" in w for w in res.warnings)
+
+
+def test_a_and_m_are_not_identifiable_from_one_rate(peek_card):
+    """At a single rate only k_max(V) = k_min + a V^m is seen: m trades off with a exactly."""
+    truth = peek_card.parameters
+    recs = synthetic_recordings(peek_card, truth, plan=((60.0, 2),), travel_mm=3.0, white_kPa=0.2, seed=4)
+    res = fit(BasePredictor(peek_card, recs), n_starts=0, profiles=["m"], leave_one_rate_out=False)
+    assert res.identifiable["m"] is False
+    assert any("m is not identifiable" in w for w in res.warnings)
+
+
+def test_leave_one_rate_out_exposes_a_rate_that_breaks_the_rate_law(peek_card):
+    """Eq. (10) holds for 5..60 mm/min but the 125 mm/min data were made with a larger a."""
+    truth = peek_card.parameters
+    law = (lambda rate: truth.replace(a=truth.a * 2.0) if rate > 100 else truth)
+    plan = ((5.0, 1), (25.0, 1), (40.0, 1), (60.0, 1), (125.0, 1))
+    clean = synthetic_recordings(peek_card, truth, plan=plan, travel_mm=3.0)
+    broken = synthetic_recordings(peek_card, truth, plan=plan, travel_mm=3.0, rate_law=law)
+    r_clean = fit(BasePredictor(peek_card, clean), n_starts=0, profiles=False)
+    r_broken = fit(BasePredictor(peek_card, broken), n_starts=0, profiles=False)
+    held_clean = {row["rate_mm_min"]: row["rmse_kPa"] for row in r_clean.leave_one_rate_out}
+    held_broken = {row["rate_mm_min"]: row["rmse_kPa"] for row in r_broken.leave_one_rate_out}
+    assert sorted(held_clean) == [5.0, 25.0, 40.0, 60.0, 125.0]
+    assert max(held_clean.values()) < 0.2                  # the law holds: every rate predicted
+    assert held_broken[125.0] > 10 * max(held_clean.values())
+    assert held_broken[125.0] > 2 * max(v for k, v in held_broken.items() if k < 100)
+
+
+def test_paper_route_start_and_report(peek_card):
+    truth = peek_card.parameters
+    recs = synthetic_recordings(peek_card, truth, plan=((5.0, 1), (25.0, 1), (60.0, 1), (125.0, 1)),
+                                travel_mm=3.0)
+    specs = off_start_specs(truth, {"G_Pa": 2.0, "k_min_per_s": 0.3, "a": 3.0, "m": 0.6})
+    res = fit(BasePredictor(peek_card, recs, specs=specs), init="paper", n_starts=0, profiles=False,
+              leave_one_rate_out=False)
+    pi = res.paper_init
+    assert pi is not None and len(pi["k_max_per_rate"]) == 3
+    # the stepwise route lands near the truth (Table 1 was found this way) ...
+    assert abs(pi["parameters"]["G_Pa"] / truth.G_Pa - 1) < 0.15
+    # k_max per rate follows Eq. (10) of the truth
+    for row in pi["k_max_per_rate"]:
+        true_k = truth.k_min_per_s + truth.a * (row["rate_mm_min"] / 60.0) ** truth.m
+        assert abs(row["k_max_per_s"] / true_k - 1) < 0.3, row
+    # ... and the joint fit started there recovers it
+    assert max(abs(e) for e in rel_err(res, truth).values()) < 0.01
+    assert res.rmse_kPa <= pi["rmse_kPa"]
+
+
+def test_scatter_weights_need_replicates(peek_card):
+    recs = synthetic_recordings(peek_card, peek_card.parameters, plan=SMALL_PLAN, travel_mm=1.0)
+    with pytest.raises(UsageError, match="replicates"):
+        fit(BasePredictor(peek_card, recs), weights="scatter", n_starts=0)
+
+
+def test_effect_predictor_adds_a_parameter(peek_card):
+    """The hook diagnose uses: an output offset fitted next to the base parameters."""
+    truth = peek_card.parameters
+    recs = synthetic_recordings(peek_card, truth, plan=SMALL_PLAN, travel_mm=3.0)
+    for r in recs:
+        r.shear_stress_kPa += 1.5
+    base = BasePredictor(peek_card, recs)
+    off = base.with_effect([ParameterSpec("offset_kPa", 0.0, -5.0, 5.0, log=False)],
+                           output=lambda pred, v, job: {i: p + v["offset_kPa"] for i, p in pred.items()})
+    res = fit(off, n_starts=0, profiles=["offset_kPa"], leave_one_rate_out=False)
+    assert res.values["offset_kPa"] == pytest.approx(1.5, abs=0.02)
+    lo, hi = res.ci95["offset_kPa"]
+    assert lo < 1.5 < hi
+    assert max(abs(e) for e in rel_err(res, truth).values()) < 0.01
