@@ -424,7 +424,7 @@ def fig_mismatch(maps: list[tuple[str, list[float], list[str], np.ndarray, np.nd
     with plt.rc_context(FONT):
         n_ph = max(len(m[2]) for m in maps)
         n_r = max(len(m[1]) for m in maps)
-        fig = plt.figure(figsize=(min(3.4 + 1.0 * n_ph, 6.0) * k + 0.8, 1.4 + 0.5 * n_r), layout="constrained")
+        fig = plt.figure(figsize=(min(2.4 + 0.55 * n_ph, 4.9) * k + 1.0, 1.7 + 0.42 * n_r), layout="constrained")
         axes = np.atleast_1d(fig.subplots(1, k))
         im = None
         for ax, (title, rates, phases, z, mean, sig) in zip(axes, maps):

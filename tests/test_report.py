@@ -328,6 +328,9 @@ def test_report_is_deterministic_and_replaced_atomically(fit_report, tmp_path, m
     assert main(["report", str(d), "--quiet"]) == 0
     assert "report.html" in calls and "rate_dependence.csv" in calls
     assert (d / "report.html").read_bytes() == before        # same folder -> same bytes
+    umask = os.umask(0)
+    os.umask(umask)
+    assert os.stat(d / "report.html").st_mode & 0o777 == 0o666 & ~umask   # shareable, not mkstemp's 0600
     assert os.stat(d / "report.html").st_ino != inode         # a new file renamed into place
     assert not [p for p in d.iterdir() if p.name.startswith(".report.html.")]
 
@@ -356,6 +359,14 @@ def test_diagnosis_section(tmp_path, fit_dir):
     assert text.count("<figure") == 9                               # + the mismatch map
     order = [plain.index(s) for s in ("Leave-one-rate-out predictions", "Diagnosis", "Warnings and notes")]
     assert order == sorted(order)
+    # with the final model's map too (an extra key beyond the contract): both maps, no note
+    doc = json.loads(json.dumps(DIAGNOSIS))
+    doc["final"]["mismatch"] = [dict(e, mean_residual_kPa=0.1, z=0.3, significant=False) for e in doc["mismatch"]]
+    (d / "diagnosis.json").write_text(json.dumps(doc))
+    from plyfit.report import build_report
+    rep = build_report(d)
+    assert "mismatch map of the baseline model only" not in html_text(rep.html)
+    assert "mismatch" in rep.figures
 
 
 def test_missing_pieces_degrade_with_notes(tmp_path, fit_dir):
