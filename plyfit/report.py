@@ -899,7 +899,11 @@ def _hashes(prov: dict) -> dict:
 def _sec_parameters(folder: Folder, a: "Analysis", figures) -> str:
     out = []
     t1 = TABLE1.get(a.table1) if a.table1 else None
-    head = ["Parameter", "Unit", "Value", "Std. error", "Rel. s.e.", "95 % profile interval", "Flags"]
+    methods = {str(e.get("ci95_method")) for e in a.parameters.values()
+               if isinstance(e, dict) and e.get("ci95") and e.get("ci95_method")}
+    all_profile = methods <= {"profile"}
+    head = ["Parameter", "Unit", "Value", "Std. error", "Rel. s.e.",
+            "95 % profile interval" if all_profile else "95 % interval (method)", "Flags"]
     paper = folder.fit.get("paper_init") if folder.kind == "fit" else None
     paper_vals = paper.get("parameters") if isinstance(paper, dict) and isinstance(paper.get("parameters"), dict) else None
     if paper_vals:
@@ -913,8 +917,12 @@ def _sec_parameters(folder: Folder, a: "Analysis", figures) -> str:
         v = parameter_value(e)
         se = _num(e.get("stderr"))
         rel = f"{100 * se / abs(v):.2g} %" if se is not None and v not in (None, 0) else "—"
+        if se is not None and v not in (None, 0) and se > 10 * abs(v):
+            rel = "> 1000 %"
         ci = e.get("ci95")
         ci_s = (f"{_fmt(ci[0])} – {_fmt(ci[1])}" if isinstance(ci, (list, tuple)) and len(ci) == 2 else "—")
+        if ci_s != "—" and not all_profile and e.get("ci95_method"):
+            ci_s += f" ({e['ci95_method']})"
         flags = parameter_flags(e) if folder.kind == "fit" else []
         flag_html = ", ".join(f'<span class="flag">{_e(f)}</span>' if f != "fixed" else _e(f) for f in flags)
         row = [f'<span title="{_e(meaning)}">{_e(sym)}</span> <span class="mono">({_e(name)})</span>', _e(unit),
@@ -934,7 +942,8 @@ def _sec_parameters(folder: Folder, a: "Analysis", figures) -> str:
     if rows:
         cap = "Fitted parameters" if folder.kind == "fit" else "Parameters of the simulation"
         if folder.kind == "simulate":   # no uncertainty columns for a simulation
-            keep = [i for i, h in enumerate(head) if h not in ("Std. error", "Rel. s.e.", "95 % profile interval", "Flags")]
+            keep = [i for i, h in enumerate(head) if h not in ("Std. error", "Rel. s.e.", "Flags")
+                    and not h.startswith("95 %")]
             head = [head[i] for i in keep]
             rows = [[r[i] for i in keep] for r in rows]
         out.append(_table(head, rows, cls="num", raw=True, caption=cap))
@@ -1242,8 +1251,6 @@ def analyse(folder: Folder) -> Analysis:
     if folder.kind == "fit":
         a.loro = loro_rows(fit, a.groups)
         a.warnings = gather_warnings(folder)
-        if fit and not fit.get("leave_one_rate_out"):
-            a.notes.append("fit.json has no leave_one_rate_out entries.")
     return a
 
 
@@ -1349,7 +1356,9 @@ def _draw_all(folder: Folder, a: Analysis, add) -> None:
     fit = folder.fit
     # 2. correlation
     corr = fit.get("correlation") if not sim else None
-    if isinstance(corr, dict):
+    if isinstance(corr, dict) and corr.get("matrix") is None:
+        a.notes.append("fit.json has no correlation matrix (the fit could not compute one).")
+    elif isinstance(corr, dict):
         names, m = corr.get("names"), corr.get("matrix")
         try:
             arr = np.array(m, dtype=float)

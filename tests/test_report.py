@@ -362,11 +362,12 @@ def test_diagnosis_section(tmp_path, fit_dir):
     # with the final model's map too (an extra key beyond the contract): both maps, no note
     doc = json.loads(json.dumps(DIAGNOSIS))
     doc["final"]["mismatch"] = [dict(e, mean_residual_kPa=0.1, z=0.3, significant=False) for e in doc["mismatch"]]
-    (d / "diagnosis.json").write_text(json.dumps(doc))
-    from plyfit.report import build_report
-    rep = build_report(d)
-    assert "mismatch map of the baseline model only" not in html_text(rep.html)
-    assert "mismatch" in rep.figures
+    from plyfit.report import after_mismatch, mismatch_map
+    rates, phases, z, mean, sig = mismatch_map(after_mismatch(doc))
+    assert rates == [5.0, 25.0, 125.0] and phases == ["start-up", "peak", "decay", "steady", "late"]
+    assert np.all(z == 0.3) and not sig.any()
+    rates, phases, z, mean, sig = mismatch_map(doc["mismatch"])
+    assert sig.sum() == 1 and sig[2, 1] and mean[2, 1] == -3.1 and z[2, 1] == -5.2
 
 
 def test_missing_pieces_degrade_with_notes(tmp_path, fit_dir):
