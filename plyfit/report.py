@@ -1100,9 +1100,20 @@ def _sec_diagnosis(folder: Folder, a: "Analysis", figures) -> str:
         out.append("<h3>Unexplained structured misfit</h3><ul>")
         for u in unexplained:
             if isinstance(u, dict):
-                where = ", ".join(f"{k} {u[k]}" for k in ("rate_mm_min", "phase") if k in u)
-                rest = {k: v for k, v in u.items() if k not in ("rate_mm_min", "phase")}
-                out.append(f"<li>{_e(where)}: {_e(_plain_dict(rest))}</li>")
+                where = " ".join(x for x in (f"at {_fmt(u['rate_mm_min'])} mm/min" if "rate_mm_min" in u else "",
+                                             f"in the {u['phase']} phase" if "phase" in u else "") if x)
+                txt = where or "somewhere"
+                if _num(u.get("mean_residual_kPa")) is not None:
+                    txt += f": measured − model = {_fmt(u['mean_residual_kPa'])} kPa on average"
+                if _num(u.get("z")) is not None:
+                    txt += f" (z = {_fmt(u['z'], 3)})"
+                rest = {k: v for k, v in u.items()
+                        if k not in ("rate_mm_min", "phase", "mean_residual_kPa", "z", "significant", "note")}
+                if rest:
+                    txt += "; " + _plain_dict(rest)
+                if isinstance(u.get("note"), str):
+                    txt += f". {u['note']}"
+                out.append(f"<li>{_e(txt)}</li>")
             else:
                 out.append(f"<li>{_e(u)}</li>")
         out.append("</ul>")
@@ -1117,8 +1128,13 @@ def _sec_diagnosis(folder: Folder, a: "Analysis", figures) -> str:
                               if _num(v) is not None)
             txt = (f"{eff} ({EFFECT_TEXT.get(eff, 'an effect of the catalogue')}) is absorbed by {absorbed}: "
                    f"a refit of the baseline follows it down to the noise. ")
-            txt += (f"Were it present at a plausible size, the fitted values would move: {moves}." if moves
+            size = e.get("plausible_size")
+            size_s = (" (" + ", ".join(f"{k} = {_fmt(v)}" for k, v in size.items() if _num(v) is not None) + ")"
+                      if isinstance(size, dict) and size else "")
+            txt += (f"Were it present at a plausible size{size_s}, the fitted values would move: {moves}." if moves
                     else "The size of the bias was not reported.")
+            if isinstance(e.get("note"), str):
+                txt += f" ({e['note']})"
             out.append(f"<li>{_e(txt)}</li>")
         out.append("</ul>")
     if "diagnosis_png" in figures:
