@@ -49,9 +49,10 @@ from .fit_grid import replicate_scatter_kPa
 from .fit_paper import paper_route
 from .fit_predictor import (BasePredictor, EffectPredictor, ModelPredictor, ParameterSpec,
                             Predictor, SHORT_NAMES, base_specs, resolve_names)
-from .fit_problem import PENALTY_KPA, FitProblem
+from .fit_problem import PENALTY_KPA, FitProblem, solve_many
 from .fit_uncertainty import (UNCERTAINTY_METHOD, at_bound, covariance, effective_sample_size,
-                              profile, summarise_values, t_quantile, wald_interval)
+                              summarise_values, t_quantile, wald_interval)
+from .fit_uncertainty import profiles as profile_intervals
 from .model import PARAMETER_NAMES, Parameters
 
 __all__ = ["BasePredictor", "EffectPredictor", "FitGrid", "FitProblem", "FitResult", "ModelJob",
@@ -287,17 +288,15 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
             sols.append(problem.solve(cands[0], max_nfev=POLISH_NFEV, tol=POLISH_TOL))
             tick("multi-start", 1, 1)
         else:
-            total = len(cands) + 1
-            for k, (x0, entry) in enumerate(zip(cands, refined)):
-                tick("multi-start", k, total)
-                sol = problem.solve(x0, max_nfev=STAGE_A_NFEV, tol=1e-6)
+            tick("multi-start", 0, 2)
+            sols = solve_many([problem] * len(cands), cands, max_iter=STAGE_A_NFEV, tol=1e-6)
+            for entry, sol in zip(refined, sols):
                 entry["cost_after_refine"] = sol.cost
-                sols.append(sol)
             best = min(range(len(sols)), key=lambda k: sols[k].cost)
-            tick("multi-start", len(cands), total)
+            tick("multi-start", 1, 2)
             sols = [problem.solve(sols[best].x, max_nfev=POLISH_NFEV, tol=POLISH_TOL)]
             refined[best]["polished"] = True
-            tick("multi-start", total, total)
+            tick("multi-start", 2, 2)
         sol = sols[0]
         for s_ in starts:
             s_["start"] = {n: float(v) for n, v in problem.values_of(np.array(s_.pop("x"))).items()
@@ -342,23 +341,20 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
     prof_names = (list(problem.free) if profiles is True else
                   [] if not profiles else resolve_names(list(profiles), predictor.specs))
     prof: dict[str, dict] = {}
-    if prof_names:
+    js = [problem.free.index(n) for n in prof_names if n in problem.free]
+    if js:
         with _Part(parts, "profiles", stats):
             done = [0]
-            est_total = 6 * len(prof_names)
+            est_total = 3 * 2 * len(js)
 
             def step():
                 done[0] += 1
                 tick("profiles", min(done[0], est_total - 1), est_total)
 
             tick("profiles", 0, est_total)
-            for name in prof_names:
-                if name not in problem.free:
-                    continue
-                j = problem.free.index(name)
-                pr = profile(problem, x_hat, cost, j, se_x[j], cov["scale_x"][j], q, cov_x=cov["cov_x"],
-                             progress=step)
-                prof[name] = pr
+            prof = profile_intervals(problem, x_hat, cost, js, se_x, cov["scale_x"], q, cov_x=cov["cov_x"],
+                            progress=step)
+            for name, pr in prof.items():
                 if pr.get("better") is not None:
                     warnings.append(f"the profile of {name} found a lower cost than the fit "
                                     f"({pr['better'][0]:.6g} < {cost:.6g}): the reported optimum "
@@ -427,14 +423,16 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
             warnings.append(f"leave-one-rate-out needs at least 3 rates, got {len(groups)}; skipped")
         else:
             with _Part(parts, "leave_one_rate_out", stats):
-                for k, g in enumerate(groups):
-                    tick("leave-one-rate-out", k, len(groups))
-                    rest = [i for i in active if i not in g]
-                    sub = problem.subproblem(problem.free, active=rest)
-                    tol_sub = float(min(1e-4, max(1e-9, 0.01 * float(np.min(cov["scale_x"]))
-                                                  / max(cost, 1e-300))))
-                    s_sub = sub.solve(x_hat, max_nfev=15, tol=tol_sub)
-                    held = predictor.predict_many([sub.values_of(s_sub.x)], g)[0]
+                tick("leave-one-rate-out", 0, len(groups))
+                subs = [problem.subproblem(problem.free, active=[i for i in active if i not in g])
+                        for g in groups]
+                tol_sub = float(min(1e-4, max(1e-9, 0.01 * float(np.min(cov["scale_x"]))
+                                              / max(cost, 1e-300))))
+                sols_l = solve_many(subs, [x_hat] * len(subs), max_iter=15, tol=tol_sub)
+                tick("leave-one-rate-out", len(groups) - 1, len(groups))
+                held_all = predictor.predict_many([sub.values_of(sl.x) for sub, sl in zip(subs, sols_l)],
+                                                  active)
+                for g, sub, s_sub, held in zip(groups, subs, sols_l, held_all):
                     if held is None:
                         err = float("nan")
                     else:

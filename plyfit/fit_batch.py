@@ -157,15 +157,22 @@ def steps_of(job: ModelJob) -> int:
     return number_of_steps(job.material, job.params, job.histories, job.options)
 
 
-def evaluate_jobs(jobs: Sequence[ModelJob | None], *, common_steps: bool = False,
+def evaluate_jobs(jobs: Sequence[ModelJob | None], *, common_steps=False,
                   stats: dict | None = None) -> list[list[Trajectory] | None]:
     """Integrate every job; ``None`` for a job that is invalid or whose model fails.
 
     ``common_steps=True`` integrates all jobs with one step count (for finite differences);
-    otherwise jobs are grouped by similar step counts so that one stiff parameter set does
-    not slow down the others. ``stats`` (a dict) is incremented: ``evaluations`` (parameter
-    sets) and ``integrate_calls``.
+    a sequence of labels (one per job) gives one step count to the jobs of each label
+    (several finite-difference sets in one call); otherwise jobs are grouped by similar
+    step counts so that one stiff parameter set does not slow down the others. ``stats``
+    (a dict) is incremented: ``evaluations`` (parameter sets) and ``integrate_calls``.
     """
+    labels = None
+    if not isinstance(common_steps, bool):
+        labels = list(common_steps)
+        if len(labels) != len(jobs):
+            raise ValueError("one label per job is needed")
+        common_steps = False
     out: list[list[Trajectory] | None] = [None] * len(jobs)
     stats = stats if stats is not None else {}
     stats["evaluations"] = stats.get("evaluations", 0) + sum(j is not None for j in jobs)
@@ -182,8 +189,13 @@ def evaluate_jobs(jobs: Sequence[ModelJob | None], *, common_steps: bool = False
         groups.setdefault(key, []).append(i)
     for idx in groups.values():
         n_common = max(steps[i] for i in idx) if common_steps else None
-        for batch in _batches(idx, steps, common_steps):
-            n = n_common if common_steps else (max(steps[i] for i in batch) if len(batch) > 1 else None)
+        batches = _label_batches(idx, steps, labels) if labels is not None else \
+            _batches(idx, steps, common_steps)
+        for batch in batches:
+            if labels is not None:
+                n = max(steps[i] for i in batch)
+            else:
+                n = n_common if common_steps else (max(steps[i] for i in batch) if len(batch) > 1 else None)
             if len(batch) > 1 and _stacking_ok(jobs[batch[0]], n, stats):
                 try:
                     res = _integrate_stacked([jobs[i] for i in batch], n)
@@ -222,4 +234,22 @@ def _batches(idx: list[int], steps: dict[int, int], common: bool) -> list[list[i
             batches[-1].append(i)
         else:
             batches.append([i])
+    return batches
+
+
+def _label_batches(idx: list[int], steps: dict[int, int], labels: list) -> list[list[int]]:
+    """Whole labels packed into batches of at most MAX_STACK jobs, similar step counts together
+    (a label never spans two batches: its jobs share one step count)."""
+    by: dict = {}
+    for i in idx:
+        by.setdefault(labels[i], []).append(i)
+    units = sorted(by.values(), key=lambda u: max(steps[i] for i in u))
+    batches: list[list[int]] = []
+    for u in units:
+        n_u = max(steps[i] for i in u)
+        if batches and len(batches[-1]) + len(u) <= MAX_STACK and \
+                n_u <= STEP_GROUP_RATIO * min(steps[i] for i in batches[-1]):
+            batches[-1].extend(u)
+        else:
+            batches.append(list(u))
     return batches

@@ -21,6 +21,7 @@ from .fit_predictor import ParameterSpec, Predictor
 
 PENALTY_KPA = 1.0e3
 FD_STEP = 1e-4  # finite-difference step in x (relative 1e-4 for log parameters)
+MAX_STEP_X = 2.0  # largest step of solve_many in x per round (a factor e^2 for log parameters)
 
 
 @dataclass
@@ -140,38 +141,40 @@ class FitProblem:
         z = (r / self.f_scale) ** 2
         return float(self.f_scale ** 2 * np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0)))
 
-    def jacobian(self, x, *, central: bool = False) -> np.ndarray:
-        """d residual / dx by finite differences, all points in one stacked model call."""
+    def fd_points(self, x, *, central: bool = False) -> tuple[list[np.ndarray], list[float]]:
+        """Points of a finite-difference Jacobian at x (the first is x itself) and the spans."""
         x = np.asarray(x, float)
-        steps = []
+        pts = [x]
+        span = []
         for j, s in enumerate(self.free_specs):
             h = FD_STEP if s.log else FD_STEP * max(abs(x[j]), 0.01 * (self.upper[j] - self.lower[j]))
-            steps.append(h)
-        pts = [x]
-        sign = []
-        for j, h in enumerate(steps):
             e = np.zeros_like(x)
+            e[j] = h
             if central:
                 lo_ok = x[j] - h >= self.lower[j]
                 hi_ok = x[j] + h <= self.upper[j]
-                e[j] = h
                 pts += [x + e if hi_ok else x, x - e if lo_ok else x]
-                sign.append((h if hi_ok else 0.0) + (h if lo_ok else 0.0))
+                span.append((h if hi_ok else 0.0) + (h if lo_ok else 0.0))
             else:
-                s_ = 1.0 if x[j] + h <= self.upper[j] else -1.0
-                e[j] = s_ * h
-                pts.append(x + e)
-                sign.append(s_ * h)
-        res = self.residuals_many(pts, common_steps=True)
+                sgn = 1.0 if x[j] + h <= self.upper[j] else -1.0
+                pts.append(x + sgn * e)
+                span.append(sgn * h)
+        return pts, span
+
+    def fd_assemble(self, res: Sequence[np.ndarray], span: Sequence[float], *, central: bool = False) -> np.ndarray:
         J = np.empty((self.n, self.p))
         for j in range(self.p):
             if central:
-                J[:, j] = (res[1 + 2 * j] - res[2 + 2 * j]) / sign[j] if sign[j] else 0.0
+                J[:, j] = (res[1 + 2 * j] - res[2 + 2 * j]) / span[j] if span[j] else 0.0
             else:
-                J[:, j] = (res[1 + j] - res[0]) / sign[j]
-        bad = ~np.isfinite(J) | (np.abs(J) > 1e8)
-        J[bad] = 0.0
+                J[:, j] = (res[1 + j] - res[0]) / span[j]
+        J[~np.isfinite(J) | (np.abs(J) > 1e8)] = 0.0
         return J
+
+    def jacobian(self, x, *, central: bool = False) -> np.ndarray:
+        """d residual / dx by finite differences, all points in one stacked model call."""
+        pts, span = self.fd_points(x, central=central)
+        return self.fd_assemble(self.residuals_many(pts, common_steps=True), span, central=central)
 
     # --- solver -----------------------------------------------------------------------------
     def solve(self, x0, *, max_nfev: int = 60, tol: float = 1e-8) -> Solution:
@@ -188,3 +191,106 @@ class FitProblem:
         r = res.fun
         return Solution(res.x, self.cost_of(r), r, bool(res.status > 0), int(res.status),
                         str(res.message), int(res.nfev), int(res.njev or 0))
+
+
+def _irls(problem: FitProblem, r: np.ndarray) -> np.ndarray:
+    """sqrt of rho'((r/f)^2) for the soft-l1 loss (1 for least squares)."""
+    if problem.loss == "linear":
+        return np.ones_like(r)
+    return (1.0 + (r / problem.f_scale) ** 2) ** -0.25
+
+
+def solve_many(problems: Sequence[FitProblem], x0s: Sequence[np.ndarray], *, max_iter: int = 12,
+               tol: float = 1e-6) -> list[Solution]:
+    """Solve several problems on one predictor in lockstep (Levenberg-Marquardt, bounds by
+    projection): every round evaluates each unfinished problem's trial point together with
+    its finite-difference Jacobian in one stacked model call, so K problems cost about as
+    much as one (see :mod:`plyfit.fit_batch`). Used for profile paths, leave-one-rate-out
+    refits and the refinement of multi-start candidates; a polish to full precision uses
+    :meth:`FitProblem.solve`.
+
+    Converged when a step lowers the cost by less than ``tol`` relatively or the step is
+    below ``tol`` (status 2/3), or when no damping gives a decrease (a minimum to the
+    precision of the model, status 4); ``max_iter`` rounds give status 0.
+    """
+    pred = problems[0].predictor
+    K = len(problems)
+    st = []
+    for prob, x0 in zip(problems, x0s):
+        x0 = np.clip(np.asarray(x0, float), prob.lower, prob.upper)
+        st.append({"x": x0, "trial": x0, "r": None, "J": None, "cost": np.inf, "lam": 1e-3, "delta": 1.0,
+                   "done": prob.p == 0, "status": 1 if prob.p == 0 else 0, "nfev": 0, "njev": 0,
+                   "message": "no free parameters" if prob.p == 0 else "maximum number of rounds"})
+    first = True
+    for _ in range(max_iter + 1):
+        todo = [k for k in range(K) if first or not st[k]["done"]]
+        if not todo:
+            break
+        values, owners, spans = [], [], {}
+        for k in todo:
+            prob, s = problems[k], st[k]
+            pts, span = prob.fd_points(s["trial"]) if prob.p else ([s["trial"]], [])
+            spans[k] = span
+            for pt in pts:
+                values.append(prob.values_of(pt))
+                owners.append(k)
+        # all recordings any of the problems needs
+        active = sorted(set().union(*(problems[k].active for k in todo)))
+        labels = owners
+        preds = pred.predict_many(values, active, common_steps=labels)
+        by = {k: [] for k in todo}
+        for k, pr in zip(owners, preds):
+            by[k].append(pr)
+        for k in todo:
+            prob, s = problems[k], st[k]
+            res = [prob.residual_of(pr) for pr in by[k]]
+            r_t = res[0]
+            c_t = prob.cost_of(r_t)
+            s["nfev"] += 1
+            if first or c_t < s["cost"]:
+                old = s["cost"]
+                s["x"], s["r"], s["cost"] = s["trial"], r_t, c_t
+                if prob.p:
+                    s["J"] = prob.fd_assemble(res, spans[k])
+                    s["njev"] += 1
+                s["lam"] = max(s["lam"] / 3.0, 1e-9)
+                if not first:
+                    s["delta"] = min(2.0 * s["delta"], MAX_STEP_X)
+                if not first and old - c_t <= tol * max(old, 1e-300):
+                    s["done"], s["status"], s["message"] = True, 2, "relative cost decrease below tol"
+            else:
+                s["lam"] *= 5.0
+                s["delta"] *= 0.25
+                if s["lam"] > 1e8 or s["delta"] < tol:
+                    s["done"], s["status"], s["message"] = True, 4, "no damping lowers the cost"
+            if s["done"] or not prob.p:
+                continue
+            # next trial: damped Gauss-Newton step (IRLS weights for the robust loss), projected
+            w = _irls(prob, s["r"])
+            Jw, rw = s["J"] * w[:, None], s["r"] * w
+            g = Jw.T @ rw
+            at_lo = (s["x"] <= prob.lower + 1e-12) & (g > 0)
+            at_hi = (s["x"] >= prob.upper - 1e-12) & (g < 0)
+            free = ~(at_lo | at_hi)
+            step = np.zeros(prob.p)
+            if free.any():
+                A = Jw[:, free].T @ Jw[:, free]
+                A = A + s["lam"] * np.diag(np.maximum(np.diag(A), 1e-12))
+                try:
+                    step[free] = -np.linalg.solve(A, g[free])
+                except np.linalg.LinAlgError:
+                    step[free] = -g[free] / np.maximum(np.diag(A), 1e-12)
+            big = float(np.max(np.abs(step))) if step.size else 0.0
+            if big > s["delta"]:          # trust region in x: at most a factor e^delta per round,
+                step *= s["delta"] / big  # so a wild Gauss-Newton step cannot reach stiff kinetics
+            trial = np.clip(s["x"] + step, prob.lower, prob.upper)
+            if np.max(np.abs(trial - s["x"])) <= tol * (1.0 + np.max(np.abs(s["x"]))):
+                s["done"], s["status"], s["message"] = True, 3, "step below tol"
+            s["trial"] = trial
+        first = False
+    out = []
+    for prob, s in zip(problems, st):
+        penalised = s["r"] is None or s["cost"] >= 0.25 * prob.n * PENALTY_KPA ** 2
+        out.append(Solution(s["x"], float(s["cost"]), s["r"], bool(s["status"] > 0 and not penalised),
+                            int(s["status"]), s["message"], int(s["nfev"]), int(s["njev"])))
+    return out

@@ -164,100 +164,124 @@ class ProfileResult(dict):
     """Interval (x space) and flags of one parameter's profile."""
 
 
-def profile(problem: FitProblem, x_hat: np.ndarray, cost_min: float, j: int, se_x: float,
-            scale: float, q: float, *, cov_x: np.ndarray | None = None, tol: float = 0.05,
-            max_refits: int = 5, progress=None) -> ProfileResult:
-    """Profile-likelihood interval of free parameter ``j`` (module docstring, step 4).
+def profiles(problem: FitProblem, x_hat: np.ndarray, cost_min: float, js: Sequence[int],
+             se_x: Sequence[float], scales: Sequence[float], q: float, *,
+             cov_x: np.ndarray | None = None, tol: float = 0.05, max_refits: int = 5,
+             progress=None) -> dict[str, ProfileResult]:
+    """Profile-likelihood intervals of the free parameters ``js`` (module docstring, step 4).
 
-    Each side starts at the Wald estimate x_hat +- q se and moves by secant steps on the
-    signed root z (nearly linear in x when the model is nearly linear) until |z| is within
-    ``tol`` of q (about 2.5 % of the half-width), re-fitting the other parameters. Their
-    start at a new point is the last solution on the path shifted along the conditional
-    direction of the covariance (x_o += C_oj / C_jj dt, exact for a quadratic cost), so a
-    re-fit needs one or two iterations. Returns lower/upper (x), the path, and flags.
+    Each side of each parameter starts at the Wald estimate x_hat +- q se and moves by
+    secant steps on the signed root z (nearly linear in x when the model is nearly linear)
+    until |z| is within ``tol`` of q (about 2.5 % of the half-width), re-fitting the other
+    parameters. Their start at a new point is the last solution on the path shifted along
+    the conditional direction of the covariance (x_o += C_oj / C_jj dt, exact for a
+    quadratic cost). All sides advance together: their re-fits run in lockstep
+    (:func:`plyfit.fit_problem.solve_many`), so one stacked model call serves all of them.
+    Returns {name: ProfileResult} with lower/upper (x), the path, refits and the flags
+    ``lower_open``/``upper_open`` (the bound was reached before z reached q).
     """
-    name = problem.free[j]
-    others = [n for k, n in enumerate(problem.free) if k != j]
-    lo_b, hi_b = problem.lower[j], problem.upper[j]
-    span = hi_b - lo_b
-    x_o_hat = np.delete(x_hat, j)
-    if cov_x is not None and np.isfinite(cov_x[j, j]) and cov_x[j, j] > 0:
-        direction = np.delete(cov_x[:, j], j) / cov_x[j, j]
-    else:
-        direction = np.zeros(x_o_hat.size)
-    sub = problem.subproblem(others, fixed=problem.values_of(x_hat))
-    # cost precision needed: ~1 % of the interval's threshold on the cost scale
-    solve_tol = float(min(1e-4, max(1e-9, 0.01 * scale / max(cost_min, 1e-300))))
-    points = [(float(x_hat[j]), 0.0)]
-    better = None
+    from .fit_problem import solve_many
 
-    def zval(t, ref_t, ref_x):
-        nonlocal better
-        sub.values0[name] = problem.free_specs[j].from_x(t)
-        warm = np.clip(ref_x + direction * (t - ref_t), sub.lower, sub.upper) if others else ref_x
-        if others:
-            sol = sub.solve(warm, max_nfev=12, tol=solve_tol)
-            cost, xw = sol.cost, sol.x
+    solve_tol = float(min(1e-4, max(1e-9, 0.01 * float(np.min(scales)) / max(cost_min, 1e-300))))
+    results: dict[str, ProfileResult] = {}
+    sides = []
+    for j in js:
+        name = problem.free[j]
+        others = [n for k, n in enumerate(problem.free) if k != j]
+        lo_b, hi_b = problem.lower[j], problem.upper[j]
+        span = hi_b - lo_b
+        if cov_x is not None and np.isfinite(cov_x[j, j]) and cov_x[j, j] > 0:
+            direction = np.delete(cov_x[:, j], j) / cov_x[j, j]
         else:
-            cost, xw = sub.cost_of(sub.fun(np.array([]))), warm
-        d = cost - cost_min
-        if d < -1e-9 * max(cost_min, 1e-300) and (better is None or cost < better[0]):
-            better = (cost, t, xw)
-        z = math.copysign(math.sqrt(max(d, 0.0) / scale), t - x_hat[j]) if scale > 0 else math.inf
-        return z, xw
-
-    result = ProfileResult(name=name, lower=None, upper=None, lower_open=False, upper_open=False,
-                           refits=0, points=points)
-    for side in (-1.0, 1.0):
-        step = q * se_x if np.isfinite(se_x) and se_x > 0 else 0.05 * span
+            direction = np.zeros(len(others))
+        res = ProfileResult(name=name, lower=None, upper=None, lower_open=False, upper_open=False,
+                            refits=0, points=[(float(x_hat[j]), 0.0)], better=None)
+        results[name] = res
+        se = float(se_x[j])
+        step = q * se if np.isfinite(se) and se > 0 else 0.05 * span
         step = min(max(step, 1e-4 * max(span, 1.0)), span)
-        t_prev, z_prev = float(x_hat[j]), 0.0
-        ref_t, ref_x = float(x_hat[j]), x_o_hat.copy()
-        t = float(np.clip(x_hat[j] + side * step, lo_b, hi_b))
-        target = side * q
-        found = None
-        for _ in range(max_refits):
-            if abs(t - t_prev) <= 1e-12:
-                break
-            z, x_new = zval(t, ref_t, ref_x)
-            result["refits"] += 1
+        for side in (-1.0, 1.0):
+            sides.append({
+                "j": j, "name": name, "side": side, "res": res, "dir": direction,
+                "sub": problem.subproblem(others, fixed=problem.values_of(x_hat)),
+                "lo": lo_b, "hi": hi_b, "scale": float(scales[j]),
+                "t_prev": float(x_hat[j]), "z_prev": 0.0, "ref_t": float(x_hat[j]),
+                "ref_x": np.delete(x_hat, j), "t": float(np.clip(x_hat[j] + side * step, lo_b, hi_b)),
+                "target": side * q, "found": None, "done": False, "n": 0})
+    for _ in range(max_refits):
+        for sd in sides:  # a step that cannot move (clipped at the bound it already reached)
+            if not sd["done"] and abs(sd["t"] - sd["t_prev"]) <= 1e-12:
+                sd["done"] = True
+        todo = [sd for sd in sides if not sd["done"]]
+        if not todo:
+            break
+        subs, warms = [], []
+        for sd in todo:
+            sub = sd["sub"]
+            sub.values0[sd["name"]] = problem.free_specs[sd["j"]].from_x(sd["t"])
+            warm = sd["ref_x"] + sd["dir"] * (sd["t"] - sd["ref_t"])
+            subs.append(sub)
+            warms.append(np.clip(warm, sub.lower, sub.upper) if sub.p else warm)
+        sols = solve_many(subs, warms, max_iter=12, tol=solve_tol)
+        for sd, sol in zip(todo, sols):
+            res, t, side, target = sd["res"], sd["t"], sd["side"], sd["target"]
+            d = sol.cost - cost_min
+            if d < -1e-9 * max(cost_min, 1e-300) and (res["better"] is None or sol.cost < res["better"][0]):
+                res["better"] = (sol.cost, t, sol.x)
+            z = math.copysign(math.sqrt(max(d, 0.0) / sd["scale"]), t - x_hat[sd["j"]]) \
+                if sd["scale"] > 0 else math.inf
+            res["refits"] += 1
+            sd["n"] += 1
+            res["points"].append((t, z))
             if progress is not None:
                 progress()
-            points.append((t, z))
             if abs(z - target) <= tol * q:
-                found = t
-                break
-            at_edge = (t <= lo_b + 1e-12) if side < 0 else (t >= hi_b - 1e-12)
+                sd["found"], sd["done"] = t, True
+                continue
+            at_edge = (t <= sd["lo"] + 1e-12) if side < 0 else (t >= sd["hi"] - 1e-12)
             if abs(z) < q and at_edge:
-                break
-            if (z - target) * (z_prev - target) < 0:      # bracketed: interpolate
+                sd["done"] = True
+                continue
+            xj = float(x_hat[sd["j"]])
+            t_prev, z_prev = sd["t_prev"], sd["z_prev"]
+            if (z - target) * (z_prev - target) < 0:          # bracketed: interpolate
                 t_new = t_prev + (target - z_prev) * (t - t_prev) / (z - z_prev)
             else:
                 slope = (z - z_prev) / (t - t_prev)
                 if slope * side <= 0 or not np.isfinite(slope):
-                    t_new = x_hat[j] + 2.0 * (t - x_hat[j])  # flat or turning: step further out
+                    t_new = xj + 2.0 * (t - xj)              # flat or turning: step further out
                 else:
                     t_new = t + (target - z) / slope
-                # at most 3x further from the optimum per refit, and not back past the optimum
-                far = x_hat[j] + 3.0 * (t - x_hat[j])
+                far = xj + 3.0 * (t - xj)                    # at most 3x further per re-fit
                 t_new = min(t_new, far) if side > 0 else max(t_new, far)
-            t_new = float(np.clip(t_new, lo_b, hi_b))
-            ref_t, ref_x = t, x_new
-            t_prev, z_prev, t = t, z, t_new
+            sd["ref_t"], sd["ref_x"] = t, sol.x
+            sd["t_prev"], sd["z_prev"] = t, z
+            sd["t"] = float(np.clip(t_new, sd["lo"], sd["hi"]))
+    for sd in sides:
+        res, side, target, xj = sd["res"], sd["side"], sd["target"], float(x_hat[sd["j"]])
+        found = sd["found"]
         if found is None:
             # Best available: interpolate the bracket of visited points, else the bound.
-            pts = sorted(((tt, zz) for tt, zz in points if (tt - x_hat[j]) * side >= 0),
-                         key=lambda a: abs(a[0] - x_hat[j]))
+            pts = sorted(((tt, zz) for tt, zz in res["points"] if (tt - xj) * side >= 0),
+                         key=lambda a_: abs(a_[0] - xj))
             for (t1, z1), (t2, z2) in zip(pts, pts[1:]):
                 if (z1 - target) * (z2 - target) <= 0 and z2 != z1:
                     found = t1 + (target - z1) * (t2 - t1) / (z2 - z1)
                     break
         if found is None:
-            found = lo_b if side < 0 else hi_b
-            result["lower_open" if side < 0 else "upper_open"] = True
-        result["lower" if side < 0 else "upper"] = float(found)
-    result["better"] = better
-    return result
+            found = sd["lo"] if side < 0 else sd["hi"]
+            res["lower_open" if side < 0 else "upper_open"] = True
+        res["lower" if side < 0 else "upper"] = float(found)
+    return results
+
+
+def profile(problem: FitProblem, x_hat: np.ndarray, cost_min: float, j: int, se_x: float,
+            scale: float, q: float, **kw) -> ProfileResult:
+    """The profile of one free parameter (see :func:`profiles`)."""
+    se = np.full(problem.p, np.nan)
+    se[j] = se_x
+    sc = np.full(problem.p, scale)
+    return profiles(problem, x_hat, cost_min, [j], se, sc, q, **kw)[problem.free[j]]
 
 
 def at_bound(problem: FitProblem, x: np.ndarray) -> list[bool]:
