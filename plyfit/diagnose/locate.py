@@ -2,16 +2,18 @@
 rate x phase map of standardised mean residuals.
 
 Phases (taken from the *measured* curve on its fit grid, smoothed by a 5-bin running median,
-and then fixed for every model compared):
+and then fixed for every model compared). tau_p is the maximum within the first half of the
+travel (the paper's peaks lie within the first 1.5 mm of 5), tau_inf the mean of the last
+15 % of the travel, and the peak is *pronounced* when tau_p - tau_inf > 5 % of tau_p:
 
-* ``start-up``: from the start to where the stress first reaches 65 % of the peak tau_p;
+* ``start-up``: from the start to where the stress first reaches 65 % of tau_p;
 * ``peak``: from there until the stress has fallen by a quarter of the drop tau_p - tau_inf
-  after the maximum (a curve without a pronounced peak, drop < 5 % of tau_p: until as far
-  past the maximum as the maximum is past the 65 % point);
-* ``decay``: from there until 90 % of the drop is done (empty without a pronounced peak);
+  after the maximum (without a pronounced peak: until as far past the first approach to
+  98 % of tau_p as that point is past the 65 % point);
+* ``decay``: from there until three quarters of the drop are done, but not beyond 70 % of
+  the travel (empty without a pronounced peak);
 * ``steady``: from there to the last 15 % of the travel;
 * ``late``: the last 15 % of the travel (the end of the test).
-tau_inf is the mean smoothed stress of the late window.
 
 Significance of a cell (rate group g, phase c) -- decided here, see also the README:
 
@@ -59,6 +61,7 @@ from ..fit_uncertainty import integrated_autocorrelation_time
 PHASES = ("start-up", "peak", "decay", "steady", "late")
 STARTUP_FRACTION = 0.65
 LATE_FRACTION = 0.15
+DECAY_CAP = 0.70
 MIN_BINS = 3
 DEFAULT_CV = 0.03
 RELEVANT_FRACTION = 0.02
@@ -90,25 +93,30 @@ def phases_of(displacement_mm: np.ndarray, measured_kPa: np.ndarray) -> Phases:
     d = np.asarray(displacement_mm, float)
     y = _running(np.asarray(measured_kPa, float), 5, "median")
     n = d.size
+    idx = np.arange(n)
     span = d[-1] - d[0]
-    late0 = d[-1] - LATE_FRACTION * span
-    late = d >= late0
-    kp = int(np.argmax(np.where(late, -np.inf, y))) if np.any(~late) else int(np.argmax(y))
+    late = d >= d[-1] - LATE_FRACTION * span
+    search = (d <= d[0] + 0.5 * span) & ~late
+    if not search.any():
+        search = ~late if (~late).any() else np.ones(n, bool)
+    kp = int(np.argmax(np.where(search, y, -np.inf)))
     tau_p = float(y[kp])
     tau_inf = float(np.mean(y[late])) if late.any() else float(y[-1])
     drop = tau_p - tau_inf
     pronounced = drop > 0.05 * abs(tau_p)
     above = np.nonzero(y[: kp + 1] >= STARTUP_FRACTION * tau_p)[0]
     k65 = int(above[0]) if above.size else kp
-    idx = np.arange(n)
     if pronounced:
         after = np.nonzero((idx > kp) & (y <= tau_p - 0.25 * drop))[0]
         k_peak_end = int(after[0]) if after.size else n
-        after = np.nonzero((idx > kp) & (y <= tau_inf + 0.10 * drop))[0]
+        after = np.nonzero((idx > kp) & (y <= tau_p - 0.75 * drop))[0]
         k_decay_end = int(after[0]) if after.size else n
-        k_decay_end = max(k_decay_end, k_peak_end)
+        k_cap = int(np.searchsorted(d, d[0] + DECAY_CAP * span))
+        k_decay_end = max(min(k_decay_end, k_cap), k_peak_end)
     else:
-        k_peak_end = min(n, kp + max(kp - k65, MIN_BINS) + 1)
+        near = np.nonzero(y[: kp + 1] >= 0.98 * tau_p)[0]
+        k98 = int(near[0]) if near.size else kp
+        k_peak_end = min(n, k98 + max(k98 - k65, MIN_BINS) + 1)
         k_decay_end = k_peak_end
     masks = {
         "start-up": idx < k65,

@@ -6,34 +6,40 @@ Steps (greedy forward selection, at most ``max_effects`` effects):
    parameters are moved from "no effect" to a plausible size one at a time; the change of
    the model (a secant, one evaluation per parameter) is a derivative column. Columns are
    projected onto the complement of the current fit's Jacobian (what a refit of the current
-   parameters could not do anyway) and the residual is regressed on them: the projected
-   reduction of the weighted sum of squares dS, its score statistic dS / (tau s^2) with the
-   autocorrelation time tau of the residuals (an effective sample size, not i.i.d.), and
-   the projected reduction of the flagged cells' misfit. Parameters bounded at their null
-   value (a slack cannot be negative) are dropped when the regression wants them below it.
-   Candidates with a projected flagged-cell reduction of at least 20 % and a score above
-   the chi-square 99 % quantile are refitted, at most :data:`MAX_REFITS` of them, best first.
+   parameters could not do anyway) and the residual is regressed on them (a Gauss-Newton
+   step of the augmented model from the current optimum, i.e. the score test direction).
+   Reported per candidate: the projected reduction dS of the weighted sum of squares, its
+   score statistic dS / (tau s^2) with the residuals' autocorrelation time tau, and -- on the
+   map's fixed yardstick -- the projected reduction of the flagged cells' misfit and of the
+   map's sum of z^2. Parameters bounded at their null value (a slack cannot be negative) are
+   dropped when the regression wants them below it. Refitted: candidates projected to
+   remove at least 20 % of the flagged cells' misfit (and to lower the sum of z^2), at most
+   :data:`MAX_REFITS`, best first. (The score statistic is reported but not used as a
+   filter: with a few effective points per curve it is too blunt to rank effects that act
+   on one phase.)
 2. **Refit** (:func:`plyfit.fit.fit`, started from the current values and the screening's
    linear estimate of the effect parameters; in parallel with ``workers``).
 3. **Acceptance** -- all of:
    * delta AIC with the effective sample size of the candidate's residuals,
      ``n_eff ln(S1/S0) + 2 k``, at most :data:`DELTA_AIC_MAX`;
    * the 95 % interval (Wald, autocorrelation-inflated, from the fit engine) of at least
-     one effect parameter excludes its no-effect value;
+     one effect parameter excludes its no-effect value, and no effect parameter ran to the
+     edge of its plausible range;
    * the RMS mean residual of the cells flagged in the current model falls by at least
      :data:`FLAGGED_REDUCTION` (a practically relevant improvement, not noise shaving);
    * leave-one-rate-out: refitted without each rate in turn, the candidate predicts the
-     left-out rates better than the current model (RMS over rates of the held-out RMSE).
-   The accepted candidate with the lowest delta AIC joins the model; repeat while cells
-   remain flagged.
+     left-out rates better than the current model: the geometric mean over rates of the
+     held-out RMSE falls (i.e. the mean log-ratio after/before is negative).
+   Of the accepted candidates the one that predicts the held-out rates best joins the model
+   (:func:`best_of`); repeat while cells remain flagged.
 4. **Identifiability** (:func:`absorption`): each catalogue effect not in the final model is
    simulated at its plausible size on top of the final model (noise-free, on the
    recordings' own grids and histories), and the final model *without* it is refitted to
-   that simulation. If before the refit the effect would show (a significant cell on the
-   real data's yardstick) but after it no cell is significant, the effect is absorbed: it is
-   listed as not identifiable with the parameters that moved by more than two standard
-   errors (``absorbed_by``) and how far every fitted parameter moved
-   (``parameter_shift_pct``).
+   that simulation. When the refit leaves no significant cell on the real data's yardstick,
+   removes at least half of the cell-level change the effect made, and moves some fitted
+   parameter by more than two of its standard errors, the effect is absorbed: it is listed
+   as not identifiable with those parameters (``absorbed_by``) and how far every fitted
+   parameter moved (``parameter_shift_pct``).
 """
 from __future__ import annotations
 
@@ -44,19 +50,18 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
-from scipy import stats as _stats
 
 from ..fit_predictor import BasePredictor, ParameterSpec
 from .effects import EFFECTS, Effect, get_effect
 from .predictor import EffectModel
 
-DELTA_AIC_MAX = -10.0
+DELTA_AIC_MAX = -4.0
 FLAGGED_REDUCTION = 0.5
 SCREEN_FLAGGED_MIN = 0.2
-SCREEN_ALPHA = 0.01
 MAX_REFITS = 4
 LORO_NFEV = 15
-ABSORB_NFEV = 40
+ABSORB_NFEV = 20
+ABSORBED_FRACTION = 0.5
 
 
 # --- the model context, in the main process and in every worker ----------------------------
@@ -90,21 +95,23 @@ def build_model(effect_names: Sequence[str], values: dict | None = None,
     return EffectModel(base, effects, start, base_specs=specs)
 
 
-def _free_of(effect_names) -> list[str]:
+def _free_of(effect_names, fixed=()) -> list[str]:
+    """Free parameters: the baseline's and the effects', minus those ``fixed`` (measured in the data)."""
     free = list(_CTX["free"])
     for n in effect_names:
-        free += get_effect(n).parameter_names
+        free += [p for p in get_effect(n).parameter_names if p not in fixed]
     return free
 
 
-def _fit_task(effect_names, start_values, seed):
+def _fit_task(effect_names, start_values, seed, fixed=()):
     from ..fit import fit
     model = build_model(effect_names, start_values)
-    free = _free_of(effect_names)
+    free = _free_of(effect_names, fixed)
     res = fit(model, free=free, seed=seed, n_starts=0, uncertainty=True, profiles=False,
               leave_one_rate_out=False)
     pr = res.problem
-    return {"effects": list(effect_names), "values": dict(res.values), "free": list(res.free),
+    return {"effects": list(effect_names), "fixed": list(fixed), "values": dict(res.values),
+            "free": list(res.free),
             "cost": float(res.cost), "n": int(res.n_points), "n_eff": float(res.n_eff),
             "tau": float(res.tau), "rmse_kPa": float(res.rmse_kPa),
             "weighted_rmse_kPa": float(res.weighted_rmse_kPa), "converged": bool(res.converged),
@@ -117,12 +124,12 @@ def _fit_task(effect_names, start_values, seed):
             "warnings": list(res.warnings)}
 
 
-def _loro_task(effect_names, values):
+def _loro_task(effect_names, values, fixed=()):
     """Leave-one-rate-out of a fitted model: per rate group, refit on the others and predict it."""
     from ..fit_grid import rate_groups
     from ..fit_problem import FitProblem
     model = build_model(effect_names, values)
-    free = _free_of(effect_names)
+    free = _free_of(effect_names, fixed)
     active = list(range(len(model.recordings)))
     problem = FitProblem(model, active, free)
     x_hat = problem.x_of(values)
@@ -140,11 +147,13 @@ def _loro_task(effect_names, values):
         rows.append({"rate_mm_min": float(np.mean([model.recordings[i].rate_mm_min for i in g])),
                      "rmse_kPa": err})
     errs = np.array([r["rmse_kPa"] for r in rows], float)
-    return {"per_rate": rows, "rmse_kPa": float(np.sqrt(np.mean(errs ** 2))) if np.all(np.isfinite(errs))
-            else float("inf")}
+    ok = np.all(np.isfinite(errs)) and np.all(errs > 0)
+    # The summary is the geometric mean over rates: one badly extrapolated rate (the rate law
+    # beyond the fitted range) must not outweigh a clear gain at the others, nor hide a loss.
+    return {"per_rate": rows, "rmse_kPa": float(np.exp(np.mean(np.log(errs)))) if ok else float("inf")}
 
 
-def _absorb_task(final_names, values, effect_name):
+def _absorb_task(final_names, values, effect_name, fixed=()):
     """Simulate ``effect_name`` at its plausible size on the final model, refit without it."""
     import copy
     from ..fit_problem import FitProblem
@@ -160,9 +169,9 @@ def _absorb_task(final_names, values, effect_name):
         g.measured_kPa = np.asarray(y, float)
         g.measured_median_kPa = np.asarray(y, float)
     model = build_model(final_names, values, base=base)
-    free = _free_of(final_names)
+    free = _free_of(final_names, fixed)
     problem = FitProblem(model, list(range(len(model.recordings))), free)
-    sol = problem.solve(problem.x_of(values), max_nfev=ABSORB_NFEV, tol=1e-8)
+    sol = problem.solve(problem.x_of(values), max_nfev=ABSORB_NFEV, tol=1e-6)
     refit = problem.values_of(sol.x)
     y_refit = model(refit)
     return {"effect": effect_name, "refit": {k: float(refit[k]) for k in free},
@@ -205,16 +214,16 @@ class Screened:
     effect: str
     delta_S: float
     score: float
-    p_value: float
     flagged_reduction: float
+    z2_reduction: float
     estimate: dict
     note: str = ""
 
     def as_dict(self) -> dict:
-        return {"effect": self.effect, "projected_rss_reduction": round(self.delta_S, 6),
-                "score": round(self.score, 3), "p_value": float(f"{self.p_value:.3g}"),
-                "projected_flagged_reduction": round(self.flagged_reduction, 4),
-                "estimate": {k: float(f"{v:.6g}") for k, v in self.estimate.items()},
+        return {"effect": self.effect, "projected_rss_reduction": _r(self.delta_S),
+                "score": _r(self.score, 4), "projected_flagged_reduction": _r(self.flagged_reduction, 4),
+                "projected_cell_chi2_reduction": _r(self.z2_reduction, 4),
+                "estimate": {k: _r(v) for k, v in self.estimate.items()},
                 **({"note": self.note} if self.note else {})}
 
 
@@ -233,7 +242,12 @@ def _cell_rms(locator, model, keys) -> float:
     return float(np.sqrt(np.mean(np.square(vals)))) if vals else 0.0
 
 
-def screen(state: dict, candidates: Sequence[str], locator, flagged_keys, card, recordings) -> list[Screened]:
+def _z2(mp) -> float:
+    return float(sum(c.z * c.z for c in mp.cells))
+
+
+def screen(state: dict, candidates: Sequence[str], locator, flagged_keys, card, recordings,
+           yardstick: dict) -> list[Screened]:
     """Projected improvement of every candidate at the current optimum (module docstring, 1)."""
     J = state["jacobian"]
     r0 = state["residuals"]
@@ -241,18 +255,20 @@ def screen(state: dict, candidates: Sequence[str], locator, flagged_keys, card, 
     owner = state["owner"]
     active = sorted(set(owner.tolist()))
     n, p = J.shape
-    q, _ = np.linalg.qr(J) if p else (np.zeros((n, 0)), None)
+    q = np.linalg.qr(J)[0] if p else np.zeros((n, 0))
     s2 = state["cost"] / max(n - p, 1)
     scale = state["tau"] * s2
     cur_model = build_model(state["effects"], state["values"])
     y0 = cur_model(state["values"])
     base_cells = _cell_rms(locator, y0, flagged_keys)
+    z2_0 = _z2(locator.map(y0, **yardstick))
+    cuts = np.cumsum([locator.grids[i].n_points for i in active])[:-1]
     out = []
     for name in candidates:
         eff = get_effect(name)
         why = eff.not_applicable(card, recordings)
         if why:
-            out.append(Screened(name, 0.0, 0.0, 1.0, 0.0, {}, f"not applicable: {why}"))
+            out.append(Screened(name, 0.0, 0.0, 0.0, 0.0, {}, f"not applicable: {why}"))
             continue
         model = build_model(list(state["effects"]) + [name], state["values"])
         cols, pars = [], []
@@ -266,8 +282,9 @@ def screen(state: dict, candidates: Sequence[str], locator, flagged_keys, card, 
             except Exception:  # noqa: BLE001 - a failing candidate just scores zero
                 continue
             dy = np.concatenate([y[i] - y0[i] for i in active])
-            cols.append(w * dy / step)
-            pars.append(prm)
+            if np.max(np.abs(dy)) > 0:
+                cols.append(w * dy / step)
+                pars.append(prm)
         est: dict[str, float] = {}
         dS = 0.0
         r_new = r0
@@ -275,7 +292,7 @@ def screen(state: dict, candidates: Sequence[str], locator, flagged_keys, card, 
             C = np.column_stack(cols)
             Cp = C - q @ (q.T @ C)
             beta, *_ = np.linalg.lstsq(Cp, r0, rcond=None)
-            # r = w (meas - y) and y grows by C beta / w: r_new = r0 - Cp beta
+            # r = w (meas - y); the model grows by (C beta)/w, so r_new = r0 - Cp beta.
             bad = [k for k, prm in enumerate(pars)
                    if (prm.null <= prm.lower and beta[k] < 0) or (prm.null >= prm.upper and beta[k] > 0)]
             if bad:
@@ -286,25 +303,26 @@ def screen(state: dict, candidates: Sequence[str], locator, flagged_keys, card, 
             r_new = r0 - fitted
             est = {prm.name: float(np.clip(prm.null + b, prm.lower, prm.upper)) for prm, b in zip(pars, beta)}
             break
-        k = max(len(est), 1)
         score = dS / scale if scale > 0 else 0.0
-        pval = float(_stats.chi2.sf(score, k)) if dS > 0 else 1.0
-        red = 0.0
-        if flagged_keys and dS > 0:
-            e_new = r_new / w
-            parts = dict(zip(active, np.split(e_new, np.cumsum([locator.grids[i].n_points for i in active])[:-1])))
+        red, dz2 = 0.0, 0.0
+        if dS > 0:
+            parts = dict(zip(active, np.split(r_new / w, cuts)))
             model_new = [locator.grids[i].measured_kPa - parts[i] if i in parts else None
                          for i in range(len(locator.grids))]
             after = _cell_rms(locator, model_new, flagged_keys)
             red = 1.0 - after / base_cells if base_cells > 0 else 0.0
-        out.append(Screened(name, dS, score, pval, red, est))
-    out.sort(key=lambda s: -s.delta_S)
+            dz2 = z2_0 - _z2(locator.map(model_new, **yardstick))
+        note = "" if cols else "no effect on these recordings' model (e.g. the model already follows d(t))"
+        out.append(Screened(name, dS, score, red, dz2, est, note))
+    out.sort(key=lambda s: -s.flagged_reduction)
     return out
 
 
 def promising(screened: Sequence[Screened], limit: int = MAX_REFITS) -> list[Screened]:
-    keep = [s for s in screened if s.delta_S > 0 and s.p_value < SCREEN_ALPHA
-            and s.flagged_reduction >= SCREEN_FLAGGED_MIN]
+    """Candidates worth a refit: projected to remove >= 20 % of the flagged cells' misfit and to
+    lower the map's sum of z^2, best (largest flagged reduction) first."""
+    keep = [s for s in screened if s.delta_S > 0 and s.flagged_reduction >= SCREEN_FLAGGED_MIN
+            and s.z2_reduction > 0]
     return keep[:limit]
 
 
@@ -353,7 +371,7 @@ def _r(x, nd=6):
 def assess(current: dict, cand: dict, effect: str, locator, flagged_keys) -> Assessment:
     """The cheap acceptance criteria of a refitted candidate (module docstring, 3)."""
     eff = get_effect(effect)
-    k = len(eff.parameters)
+    k = len([p for p in eff.parameter_names if p in cand["free"]])
     S0, S1 = current["cost"], cand["cost"]
     daic = cand["n_eff"] * math.log(max(S1, 1e-300) / max(S0, 1e-300)) + 2.0 * k
     excl = False
@@ -370,6 +388,11 @@ def assess(current: dict, cand: dict, effect: str, locator, flagged_keys) -> Ass
         a.reasons.append(f"delta AIC (effective sample size) {daic:.1f} > {DELTA_AIC_MAX:g}")
     if not excl:
         a.reasons.append("the 95 % interval of its parameters includes 'no effect'")
+    at_edge = [p.name for p in eff.parameters if p.name in cand["free"] and cand["at_bound"].get(p.name)
+               and cand["values"][p.name] != p.null]
+    if at_edge:
+        a.reasons.append(f"{', '.join(at_edge)} ran to the edge of its plausible range "
+                         "(the effect is being used to mimic something else)")
     if a.flagged_reduction < FLAGGED_REDUCTION:
         a.reasons.append(f"the flagged cells' misfit falls by only {100 * a.flagged_reduction:.0f} % "
                          f"(< {100 * FLAGGED_REDUCTION:.0f} %)")
@@ -387,15 +410,37 @@ def finish_assessment(a: Assessment, loro_before: dict, loro_after: dict) -> Ass
     return a
 
 
+def best_of(accepted: Sequence[Assessment]) -> Assessment:
+    """The accepted candidate that predicts held-out rates best (ties: lower delta AIC).
+
+    Held-out prediction rather than delta AIC decides between rivals: with residuals as
+    autocorrelated as these (a few effective points per curve) AIC differences of a few
+    units are noise, while a left-out rate is an independent test.
+    """
+    return min(accepted, key=lambda a: (round(a.held_out_after, 9), a.delta_aic_eff))
+
+
 # --- identifiability -------------------------------------------------------------------------
 
+def _max_cell(mp) -> float:
+    return max((abs(c.mean_residual_kPa) for c in mp.cells), default=0.0)
+
+
 def absorption_entry(result: dict, locator, yardstick: dict, final: dict) -> dict | None:
-    """Turn an absorption simulation into a ``not_identifiable`` entry, or None (module docstring, 4)."""
-    visible = locator.map(_as_model(locator, result["y_sim"], result["y_final"]), **yardstick)
-    if not visible.significant:
-        return None
+    """Turn an absorption simulation into a ``not_identifiable`` entry, or None (module docstring, 4).
+
+    Listed when, after the refit, no cell of the map is significant on the real data's
+    yardstick, the refit removed at least half of the cell-level change the effect caused
+    (the baseline parameters mimic it -- not merely "too small to see"), and at least one
+    parameter moved by more than two of its standard errors.
+    """
+    before = locator.map(_as_model(locator, result["y_sim"], result["y_final"]), **yardstick)
     after = locator.map(_as_model(locator, result["y_sim"], result["y_refit"]), **yardstick)
     if after.significant:
+        return None
+    rms_b = _rms_cells(before)
+    rms_a = _rms_cells(after)
+    if rms_b <= 0 or rms_a > ABSORBED_FRACTION * rms_b:
         return None
     shift, absorbed = {}, []
     for name, v in result["refit"].items():
@@ -411,12 +456,19 @@ def absorption_entry(result: dict, locator, yardstick: dict, final: dict) -> dic
     if not absorbed:
         return None
     eff = get_effect(result["effect"])
-    worst = max(visible.significant, key=lambda c: abs(c.z))
     return {"effect": result["effect"], "absorbed_by": absorbed, "parameter_shift_pct": shift,
             "plausible_size": eff.plausible_values(),
-            "note": (f"at this size it would change the curves by up to {abs(worst.mean_residual_kPa):.2g} kPa "
-                     f"({worst.rate_mm_min:g} mm/min, {worst.phase}), but a refit of "
-                     f"{', '.join(absorbed)} follows it to within the noise")}
+            "misfit_before_refit_kPa": _r(_max_cell(before), 4),
+            "misfit_after_refit_kPa": _r(_max_cell(after), 4),
+            "visible_before_refit": bool(before.significant),
+            "note": (f"at this size the effect changes the rate x phase cells by up to "
+                     f"{_max_cell(before):.2g} kPa; a refit of {', '.join(absorbed)} follows it to "
+                     f"{_max_cell(after):.2g} kPa, inside specimen scatter and noise")}
+
+
+def _rms_cells(mp) -> float:
+    vals = [c.mean_residual_kPa for c in mp.cells]
+    return float(np.sqrt(np.mean(np.square(vals)))) if vals else 0.0
 
 
 def _as_model(locator, data, model):
@@ -434,7 +486,3 @@ def _as_model(locator, data, model):
 def candidate_names(current: Sequence[str], only: Sequence[str] | None = None) -> list[str]:
     names = list(only) if only else list(EFFECTS)
     return [n for n in names if n not in current]
-
-
-def default_workers() -> int:
-    return 1 if (os.cpu_count() or 1) < 2 else 1

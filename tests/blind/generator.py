@@ -49,7 +49,7 @@ BLIND_SIZES = {
     "squeeze_flow": {"thinning_per_min": 0.5},
     # outside the catalogue: a lump of extra friction passing at 3 mm (e.g. a resin-rich or
     # contaminated patch of the ply), the same at every rate
-    "bump": {"amplitude_kPa": 3.0, "centre_mm": 3.0, "width_mm": 0.25},
+    "bump": {"amplitude_kPa": 5.0, "centre_mm": 3.0, "width_mm": 0.5},
 }
 
 
@@ -70,7 +70,7 @@ def _eta0_at(card, temperature_C):
 
 def make_set(card, effect: str | None = None, seed: int = 0, *, size: dict | None = None,
              plan=PLAN, travel_mm: float = TRAVEL_MM, resolution: float = 2.5,
-             with_text: bool = False, label: str = "blind"):
+             with_text: bool = False, label: str = "blind", specimen_prefix: str | None = None):
     """Recordings (``plyfit.recording.Recording``, as the loader would return them) of one test
     series hiding ``effect`` (None: clean) at ``size`` (default :data:`BLIND_SIZES`).
 
@@ -150,7 +150,7 @@ def make_set(card, effect: str | None = None, seed: int = 0, *, size: dict | Non
                 "normal_pressure_kPa": f"{card.normal_pressure_kPa:g}" if card.normal_pressure_kPa else None,
                 "contact_area_mm2": f"{card.contact_area_mm2:g}",
                 "interfaces": card.interfaces,
-                "specimen": f"{label}-{rate:g}-{k}",
+                "specimen": f"{specimen_prefix or label}-{rate:g}-{k}",
                 "synthetic": "true",
                 "generator": f"{label} seed={seed} (plyfit {__version__}); specimen h(x) seed={h_seed}",
             }

@@ -26,7 +26,7 @@ def ramp_history(h: SlidingHistory, ramp_time_s: float) -> SlidingHistory:
         return h
     v = float(h.velocity_mm_s[0])
     T = h.duration_s
-    u = np.concatenate([[0.0], np.geomspace(0.02, 12.0, 40)]) * ramp_time_s
+    u = np.concatenate([[0.0], np.geomspace(0.01, 15.0, 90)]) * ramp_time_s
     t = np.unique(np.concatenate([u[u < T], [T]]))
     return SlidingHistory.from_velocity(t, v * (1.0 - np.exp(-t / ramp_time_s)))
 

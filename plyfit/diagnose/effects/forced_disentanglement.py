@@ -34,7 +34,7 @@ EFFECT = ForcedDisentanglement(
     name="forced_disentanglement",
     summary="stress-activated chain pull-out at high rates (paper 6.1)",
     physics=PHYSICS,
-    parameters=(EffectParameter("k_f_per_s", 0.0, 0.0, 500.0, 5.0, "1/s",
+    parameters=(EffectParameter("k_f_per_s", 0.0, 0.0, 500.0, 2.0, "1/s",
                                 "forced disentanglement rate per unit relative overshoot of tau_c2"),),
     absorbable_by=("G_Pa", "k_min_per_s", "a", "m"),
     stage=0,

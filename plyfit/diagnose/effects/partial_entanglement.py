@@ -30,7 +30,7 @@ EFFECT = PartialEntanglement(
     name="partial_entanglement",
     summary="the surface chains were not fully entangled at the start, Z^a(0) < 1",
     physics=PHYSICS,
-    parameters=(EffectParameter("za0", 1.0, 0.05, 1.0, 0.7, "-",
+    parameters=(EffectParameter("za0", 1.0, 0.05, 1.0, 0.8, "-",
                                 "entangled fraction Z^a at the start of sliding"),),
     absorbable_by=("G_Pa", "k_min_per_s", "a", "m"),
     stage=0,

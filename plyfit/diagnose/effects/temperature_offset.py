@@ -53,7 +53,7 @@ EFFECT = TemperatureOffset(
     name="temperature_offset",
     summary="the interface was not at the card's temperature (Arrhenius shift of eta0)",
     physics=PHYSICS,
-    parameters=(EffectParameter("temperature_offset_C", 0.0, -30.0, 30.0, 5.0, "K",
+    parameters=(EffectParameter("temperature_offset_C", 0.0, -20.0, 20.0, 5.0, "K",
                                 "interface temperature minus the card's temperature"),),
     absorbable_by=("G_Pa", "k_min_per_s", "a", "m"),
     stage=0,

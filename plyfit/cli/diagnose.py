@@ -1,0 +1,131 @@
+"""`plyfit diagnose`: locate model-data mismatch, name the missing physics, add it, refit."""
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from ..card import load_card
+from ..errors import UsageError
+from ..outputs import OutputDir
+from .app import Progress, app
+
+
+def _command_line(card_path, recordings, out, workers, max_effects, seed, effects, columns, rate) -> str:
+    parts = ["plyfit", "diagnose", str(card_path), *map(str, recordings), "--out", str(out),
+             "--max-effects", str(max_effects), "--seed", str(seed)]
+    if effects:
+        parts += ["--effects", effects]
+    if columns:
+        parts += ["--columns", columns]
+    if rate is not None:
+        parts += ["--rate", f"{rate:g}"]
+    return " ".join(shlex.quote(p) for p in parts)
+
+
+def _card_with_effects(card, result, effects, *, target, provenance_block) -> str:
+    """The fitted card plus an ``effects:`` block with the fitted effect parameters."""
+    import copy
+    from dataclasses import replace
+
+    from ..diagnose.effects import get_effect
+
+    fitted = card.with_parameters(result.parameters())
+    raw = copy.deepcopy(fitted.raw)
+    if effects:
+        raw["effects"] = {n: {p: float(result.values[p]) for p in get_effect(n).parameter_names}
+                          for n in effects}
+    return replace(fitted, raw=raw).to_yaml(relative_to=target, provenance=provenance_block)
+
+
+@app.command("diagnose")
+def diagnose_cmd(
+    card_path: Path = typer.Argument(..., metavar="CARD", help="Material card (YAML)."),
+    recordings: List[str] = typer.Argument(..., metavar="RECORDING...",
+                                           help="Recordings (v1 CSV or tester exports); '-' reads stdin."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder (diagnosis.json, diagnosis.png and "
+                             "the fit outputs of the final model)."),
+    workers: int = typer.Option(1, "--workers", "-j", help="Processes for the candidate refits, "
+                                "held-out refits and identifiability checks."),
+    max_effects: int = typer.Option(2, "--max-effects", help="Effects added at most (greedy forward "
+                                    "selection)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the multi-start and the h(x) bootstrap."),
+    effects: Optional[str] = typer.Option(None, "--effects", help="Consider only these catalogue effects "
+                                          "(comma-separated; default all)."),
+    no_profiles: bool = typer.Option(False, "--no-profiles", help="Final fit without profile-likelihood "
+                                     "intervals (faster)."),
+    columns: Optional[str] = typer.Option(None, "--columns", help="Map column names, e.g. "
+                                          "'time=Zeit,displacement=Weg:mm,force=Kraft:kN'."),
+    rate: Optional[float] = typer.Option(None, "--rate", help="Sliding rate [mm/min] of all recordings."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing output folder."),
+    as_json: bool = typer.Option(False, "--json", help="Print diagnosis.json to stdout instead of the summary."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress and no summary (warnings still "
+                               "go to stderr)."),
+):
+    """Locate where model and recordings disagree, name the missing physics, add it and refit.
+
+    Fits the paper's model, maps the mismatch by rate and phase (start-up, peak, decay,
+    steady, late), screens a catalogue of effects (slack, actuator_ramp, rig_compliance,
+    load_offset, contact_area_loss, fibre_contact, temperature_offset, kc_ratio,
+    forced_disentanglement, second_branch, partial_entanglement, squeeze_flow), adds an
+    effect only on evidence (effective-sample-size AIC, held-out rates, its interval, the
+    flagged cells' misfit) and says which effects a refit would silently absorb.
+
+        plyfit diagnose configs/c_peek.yaml sample_data/c_peek_concealed/*.csv --out diag
+    """
+    from ..diagnose.effects import NAMES
+    from ..diagnose.plots import plot_diagnosis
+    from ..diagnose.run import diagnose, summary_text
+    from ..fit_outputs import provenance, write_fit_outputs
+    from ..loaders import load_recordings
+
+    if workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {workers}")
+    if max_effects < 0:
+        raise UsageError(f"--max-effects must be >= 0, got {max_effects}")
+    chosen = None
+    if effects:
+        chosen = [e.strip() for e in effects.split(",") if e.strip()]
+        unknown = [e for e in chosen if e not in NAMES]
+        if unknown or not chosen:
+            raise UsageError(f"--effects: unknown effect(s) {', '.join(unknown) or '(none given)'}; "
+                             f"known: {', '.join(NAMES)}")
+    card = load_card(card_path)
+    out_dir = OutputDir(out, force)
+    out_dir.check()
+    progress = Progress(quiet)
+    recs = load_recordings(recordings, columns=columns, rate_mm_min=rate, card=card)
+    loading_warnings = []
+    for rec in recs:
+        for w in rec.warnings:
+            loading_warnings.append(f"{rec.source}: {w}")
+            progress.note(f"{rec.source}: {w}")
+    command = _command_line(card_path, recordings, out, workers, max_effects, seed, effects, columns, rate)
+    diag = diagnose(card, recs, max_effects=max_effects, workers=workers, seed=seed, effects=chosen,
+                    final_profiles=not no_profiles, progress=progress, card_path=str(card_path),
+                    command=command)
+    doc = diag.document
+    doc["warnings"] = loading_warnings + doc["warnings"]
+    for w in diag.document["warnings"]:
+        if w not in loading_warnings:
+            progress.note(w)
+    with out_dir as stage:
+        write_fit_outputs(stage, diag.final_result, diag.final_model, card_path=str(card_path), target=out,
+                          command=command, loading_warnings=loading_warnings)
+        prov = provenance(diag.final_result, diag.final_model, card_path=str(card_path), command=command)
+        prov["diagnosis"] = "diagnosis.json"
+        (stage / "card.fitted.yaml").write_text(
+            _card_with_effects(card, diag.final_result, doc["final"]["effects"], target=out,
+                               provenance_block=prov), encoding="utf-8")
+        (stage / "diagnosis.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+        plot_diagnosis(diag, stage / "diagnosis.png", title=card.name)
+    if as_json:
+        sys.stdout.write(json.dumps(doc, indent=2) + "\n")
+    elif not quiet:
+        sys.stdout.write(summary_text(doc))
+        sys.stdout.write(f"wrote {out}/: diagnosis.json diagnosis.png fit.json parameters.csv "
+                         f"card.fitted.yaml curves.csv fit.png residuals.png ({diag.seconds:.1f} s)\n")

@@ -1,0 +1,436 @@
+"""The whole diagnosis: baseline fit, locate, data checks, selection, identifiability, final fit.
+
+:func:`diagnose` returns a :class:`Diagnosis` whose ``document`` is diagnosis.json (contract
+of issue 5, section 4) and whose ``final_result``/``final_model`` are the fit of the final
+model (written as fit.json etc. by :func:`plyfit.fit_outputs.write_fit_outputs`).
+
+Verdict (decided here):
+
+* ``unexplained`` -- the final model still has significant cells in the rate x phase map;
+  they are listed under ``unexplained`` with their location. Findings accepted on the way
+  are kept (they did explain part of the misfit).
+* ``explained`` -- no significant cell is left and there is at least one finding (from the
+  model comparison or from the checks on the recordings themselves).
+* ``no_mismatch`` -- no significant cell in the baseline and no finding; ``findings`` is
+  empty. Effects listed under ``not_identifiable`` are not findings: they are a property
+  of the test plan (what a refit would absorb), reported on clean data too.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .. import __version__
+from ..errors import UsageError
+from ..fit_predictor import base_specs, resolve_names
+from . import datachecks, select
+from .effects import EFFECTS, NAMES, get_effect
+from .locate import Locator, realisation_variance
+
+ProgressFn = Callable[[str, int, int], None]
+BASE_NAMES = ("G_Pa", "k_min_per_s", "a", "m")
+
+
+@dataclass
+class Diagnosis:
+    document: dict
+    baseline: dict
+    final: dict
+    final_result: object | None
+    final_model: object | None
+    locator: Locator
+    baseline_map: object
+    final_map: object
+    seconds: float
+    timings: dict = field(default_factory=dict)
+
+
+def _r(x, nd=6):
+    if x is None:
+        return None
+    x = float(x)
+    return float(f"{x:.{nd}g}") if math.isfinite(x) else None
+
+
+def _state_from_result(res, effects: Sequence[str]) -> dict:
+    pr = res.problem
+    return {"effects": list(effects), "values": dict(res.values), "free": list(res.free),
+            "cost": float(res.cost), "n": int(res.n_points), "n_eff": float(res.n_eff),
+            "tau": float(res.tau), "rmse_kPa": float(res.rmse_kPa),
+            "weighted_rmse_kPa": float(res.weighted_rmse_kPa), "converged": bool(res.converged),
+            "ci95": {k: (list(v) if v is not None else None) for k, v in res.ci95.items()},
+            "stderr": dict(res.stderr), "at_bound": dict(res.at_bound), "jacobian": res.jacobian,
+            "residuals": np.asarray(res.weighted_residuals), "w": np.asarray(pr.w),
+            "owner": np.asarray(pr.owner), "x": np.asarray(res.x),
+            "model_kPa": [None if m is None else np.asarray(m) for m in res.model_kPa],
+            "warnings": list(res.warnings)}
+
+
+def _where(cells, fixed_keys=None) -> str:
+    """'At 5 and 25 mm/min in the start-up phase, at 125 mm/min in the peak phase (...)'."""
+    cells = [c for c in cells if fixed_keys is None or (c.rate_mm_min, c.phase) in fixed_keys]
+    if not cells:
+        return "Across the recordings"
+    by_phase: dict[str, list] = {}
+    for c in cells:
+        by_phase.setdefault(c.phase, []).append(c)
+    parts = []
+    for ph, cs in by_phase.items():
+        rates = sorted({c.rate_mm_min for c in cs})
+        r = ", ".join(f"{x:g}" for x in rates[:-1]) + (" and " if len(rates) > 1 else "") + f"{rates[-1]:g}"
+        parts.append(f"{r} mm/min in the {ph} phase")
+    lo = min(c.mean_residual_kPa for c in cells)
+    hi = max(c.mean_residual_kPa for c in cells)
+    if hi < 0:
+        size = f"measured below the model by up to {-lo:.2g} kPa"
+    elif lo > 0:
+        size = f"measured above the model by up to {hi:.2g} kPa"
+    else:
+        size = f"mean residuals from {lo:+.2g} to {hi:+.2g} kPa"
+    return "At " + "; at ".join(parts) + f" ({size})"
+
+
+def _acts_on(name: str, base) -> bool:
+    """Whether a data-measured effect changes this model at all: an actuator ramp only acts
+    where the model runs at the nominal constant rate (elsewhere it follows the measured d(t))."""
+    if name == "actuator_ramp":
+        return any(h.kind == "velocity" for h in base.histories)
+    return True
+
+
+def _params_block(values: dict, ci: dict, names: Sequence[str]) -> dict:
+    out = {}
+    for n in names:
+        c = ci.get(n)
+        out[n] = {"value": _r(values[n]), "ci95": [_r(c[0]), _r(c[1])] if c else None}
+    return out
+
+
+def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int = 1, seed: int = 0,
+             effects: Sequence[str] | None = None, free: str | Sequence[str] | None = None,
+             segments: int = 48, grid_points: int = 160, n_starts: int = 24,
+             final_profiles: bool = True, n_boot: int = 16, progress: ProgressFn | None = None,
+             card_path: str | None = None, command: str | None = None) -> Diagnosis:
+    """Diagnose the model-data mismatch of ``recordings`` for ``card`` (module docstring).
+
+    ``effects`` restricts the catalogue (default all of :data:`~plyfit.diagnose.effects.NAMES`);
+    ``workers`` > 1 runs candidate refits, leave-one-rate-out and identifiability checks in
+    that many processes; ``final_profiles`` adds profile-likelihood intervals to the final
+    fit's outputs (the diagnosis itself uses Wald intervals). Deterministic for a ``seed``.
+    """
+    from ..fit import fit
+
+    t0 = time.perf_counter()
+    tick = progress or (lambda label, done, total: None)
+    if max_effects < 0:
+        raise UsageError(f"--max-effects must be >= 0, got {max_effects}")
+    if workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {workers}")
+    if effects is not None:
+        for n in effects:
+            get_effect(n)
+    free_names = resolve_names(free, base_specs(card.parameters)) or list(BASE_NAMES)
+    timings: dict[str, float] = {}
+    warnings: list[str] = []
+
+    def lap(name, t_prev):
+        now = time.perf_counter()
+        timings[name] = timings.get(name, 0.0) + now - t_prev
+        return now
+
+    runner = select.Runner(card, recordings, segments=segments, grid_points=grid_points,
+                           free=free_names, workers=workers)
+    try:
+        base = select._base()
+        t = time.perf_counter()
+        # 1. baseline --------------------------------------------------------------------------
+        tick("baseline fit", 0, 1)
+        base_model = select.build_model([], {})
+        res0 = fit(base_model, free=free_names, seed=seed, n_starts=n_starts, uncertainty=True,
+                   profiles=False, leave_one_rate_out=False)
+        state0 = _state_from_result(res0, [])
+        warnings += [f"baseline fit: {w}" for w in res0.warnings]
+        tick("baseline fit", 1, 1)
+        t = lap("baseline_fit", t)
+
+        # 2. locate ------------------------------------------------------------------------------
+        locator = Locator(base.recordings, base.grids)
+        active = list(range(len(base.recordings)))
+        realisation = realisation_variance(locator, base, state0["values"], state0["jacobian"],
+                                           state0["w"], active, n_boot=n_boot, seed=seed)
+        map0 = locator.map(state0["model_kPa"], realisation=realisation)
+        yard = {"cv": map0.cv, "realisation": realisation, "cv_assumed": map0.cv_assumed}
+        if map0.cv_assumed:
+            warnings.append("no replicates (several recordings at one rate): specimen scatter "
+                            "could not be measured and is assumed to be 3 % of the stress level")
+        features0 = locator.features(state0["model_kPa"])
+        checks = datachecks.run_checks(base.recordings)
+        t = lap("locate", t)
+
+        # 3a. effects measured in the recordings themselves enter the model at the measured value
+        current, cur_map = state0, map0
+        loro_cur = None
+        steps, findings_model = [], []
+        data_in_model = []
+        fixed: dict[str, float] = {}
+        for chk in checks:
+            name = chk["effect"]
+            if not chk["found"] or (effects is not None and name not in effects):
+                continue
+            eff = get_effect(name)
+            if eff.not_applicable(card, base.recordings) or not _acts_on(name, base):
+                continue
+            meas = {k: v["value"] for k, v in chk["parameters"].items()}
+            fixed.update(meas)
+            data_in_model.append(name)
+        data_state = state0
+        if data_in_model:
+            tick("data-informed refit", 0, 1)
+            start = {**state0["values"], **fixed}
+            current = runner.map(select._fit_task, [(data_in_model, start, seed, tuple(fixed))])[0]
+            cur_map = locator.map(current["model_kPa"], **yard)
+            data_state = current
+            tick("data-informed refit", 1, 1)
+            t = lap("data_informed_refit", t)
+        for step in range(max_effects):
+            flagged = cur_map.keys()
+            if not flagged:
+                break
+            cands = select.candidate_names(current["effects"], effects)
+            tick(f"screening {step + 1}", 0, 1)
+            scr = select.screen(current, cands, locator, flagged, card, base.recordings, yard)
+            top = select.promising(scr)
+            tick(f"screening {step + 1}", 1, 1)
+            t = lap("screening", t)
+            record = {"step": step + 1, "flagged_cells": [c.as_dict() for c in cur_map.significant],
+                      "screening": [s.as_dict() for s in scr], "refitted": [s.effect for s in top],
+                      "assessments": []}
+            steps.append(record)
+            if not top:
+                break
+            tick(f"candidate refits {step + 1}", 0, len(top))
+            fits = runner.map(select._fit_task, [(current["effects"] + [s.effect],
+                                                  {**current["values"], **s.estimate}, seed, tuple(fixed))
+                                                 for s in top])
+            tick(f"candidate refits {step + 1}", len(top), len(top))
+            t = lap("candidate_refits", t)
+            ass = [select.assess(current, f, s.effect, locator, flagged) for s, f in zip(top, fits)]
+            cheap_ok = [a for a in ass if a.passes_cheap()]
+            if cheap_ok:
+                jobs = [(a.fit["effects"], a.fit["values"], tuple(fixed)) for a in cheap_ok]
+                if loro_cur is None:
+                    jobs.append((current["effects"], current["values"], tuple(fixed)))
+                tick(f"held-out rates {step + 1}", 0, len(jobs))
+                loros = runner.map(select._loro_task, jobs)
+                tick(f"held-out rates {step + 1}", len(jobs), len(jobs))
+                if loro_cur is None:
+                    loro_cur = loros.pop()
+                for a, lo in zip(cheap_ok, loros):
+                    select.finish_assessment(a, loro_cur, lo)
+                t = lap("held_out", t)
+            record["assessments"] = [a.as_dict() for a in ass]
+            accepted = [a for a in ass if a.accepted]
+            if not accepted:
+                break
+            best = select.best_of(accepted)
+            new_map = locator.map(best.fit["model_kPa"], **yard)
+            fixed = {(c.rate_mm_min, c.phase) for c in cur_map.significant} - set(new_map.keys())
+            eff = get_effect(best.effect)
+            vals = best.fit["values"]
+            findings_model.append({
+                "effect": best.effect,
+                "explanation": eff.explain(vals, _where(cur_map.significant, fixed or None)),
+                "parameters": _params_block(vals, best.fit["ci95"], eff.parameter_names),
+                "rmse_kPa_before": _r(current["rmse_kPa"]), "rmse_kPa_after": _r(best.fit["rmse_kPa"]),
+                "evidence": {"delta_aic_eff": _r(best.delta_aic_eff),
+                             "held_out_rmse_before": _r(best.held_out_before),
+                             "held_out_rmse_after": _r(best.held_out_after),
+                             "flagged_cells_rms_kPa_before": _r(best.flagged_before_kPa),
+                             "flagged_cells_rms_kPa_after": _r(best.flagged_after_kPa),
+                             "cells_explained": [{"rate_mm_min": r, "phase": p} for r, p in sorted(fixed)],
+                             "source": "model comparison"},
+                "physics": eff.physics,
+            })
+            current, cur_map, loro_cur = best.fit, new_map, best.loro
+
+        # 4. identifiability ------------------------------------------------------------------------
+        others = [n for n in (effects or NAMES) if n not in current["effects"]
+                  and EFFECTS[n].not_applicable(card, base.recordings) is None]
+        tick("identifiability", 0, len(others))
+        sims = runner.map(select._absorb_task, [(current["effects"], current["values"], n, tuple(fixed))
+                                                for n in others])
+        tick("identifiability", len(others), len(others))
+        not_ident = [e for e in (select.absorption_entry(s, locator, yard, current) for s in sims) if e]
+        t = lap("identifiability", t)
+    finally:
+        runner.close()
+
+    # 5. data checks into findings --------------------------------------------------------------
+    findings = list(findings_model)
+    for chk in checks:
+        if not chk["found"]:
+            continue
+        ev = dict(chk["evidence"])
+        same = [f for f in findings if f["effect"] == chk["effect"]]
+        if same:
+            same[0]["evidence"]["data_check"] = {"parameters": chk["parameters"], **ev}
+            continue
+        eff = get_effect(chk["effect"])
+        in_model = chk["effect"] in data_in_model
+        n_const = sum(h.kind == "velocity" for h in base.histories)
+        if chk["effect"] == "actuator_ramp":
+            v = chk["parameters"]["ramp_time_s"]["value"]
+            text = (f"In the recordings themselves: d(t) lags the straight line at the start of every "
+                    f"test; the actuator needs about {v:.3g} s to reach the set rate (lag "
+                    f"{ev['lag_at_fastest_rate_mm']:.3g} mm at the fastest rate).")
+            text += (" The model follows the measured d(t) where it deviates from a straight line and "
+                     f"uses this ramp where it ran at the nominal rate ({n_const} of "
+                     f"{len(base.histories)} sliding histories)." if in_model else
+                     " The model already follows the measured d(t), so the fit is not affected.")
+        else:
+            v = chk["parameters"]["offset_kPa"]["value"]
+            text = (f"In the recordings themselves: before the ply moves the load cell already reads "
+                    f"{v:+.3g} kPa ({v / card.stress_per_force_kPa_N:+.3g} N) where it should read zero; "
+                    "a zero offset of the load cell adds to every measured stress. The model includes it "
+                    "at the measured value (its drift is fitted).")
+        params = dict(chk["parameters"])
+        if in_model:
+            for pn in eff.parameter_names:
+                if pn not in params:
+                    c = current["ci95"].get(pn)
+                    params[pn] = {"value": _r(current["values"][pn]), "ci95": [_r(c[0]), _r(c[1])] if c else None}
+        findings.append({"effect": chk["effect"], "explanation": text, "parameters": params,
+                         "rmse_kPa_before": _r(state0["rmse_kPa"] if in_model else current["rmse_kPa"]),
+                         "rmse_kPa_after": _r(data_state["rmse_kPa"] if in_model else current["rmse_kPa"]),
+                         "evidence": ev, "physics": eff.physics,
+                         "in_model": in_model})
+
+    # 6. final fit (outputs) ----------------------------------------------------------------------
+    t = time.perf_counter()
+    final_model = select.build_model(current["effects"], current["values"],
+                                     base=select.BasePredictor(card, recordings, segments=segments,
+                                                               grid_points=grid_points))
+    final_free = list(free_names) + [p for n in current["effects"] for p in get_effect(n).parameter_names
+                                     if p not in fixed]
+    final_res = fit(final_model, free=final_free, seed=seed, n_starts=0, uncertainty=True,
+                    profiles=final_profiles, leave_one_rate_out=True,
+                    progress=(lambda l, d, n: tick(f"final fit: {l}", d, n)) if progress else None)
+    t = lap("final_fit", t)
+    final_map = locator.map([None if m is None else np.asarray(m) for m in final_res.model_kPa], **yard)
+
+    if final_map.significant:
+        verdict = "unexplained"
+    elif findings:
+        verdict = "explained"
+    else:
+        verdict = "no_mismatch"
+    if verdict == "no_mismatch":
+        findings = []
+    unexplained = []
+    if verdict == "unexplained":
+        for c in sorted(final_map.significant, key=lambda c: -abs(c.z)):
+            d = c.as_dict()
+            d["note"] = ("structured misfit that no effect of the catalogue explains "
+                         "(screened and refitted candidates failed the acceptance criteria)")
+            unexplained.append(d)
+
+    base_params = {n: _r(state0["values"][n]) for n in BASE_NAMES}
+    final_params = {n: _r(final_res.values[n]) for n in final_res.names}
+    doc = {
+        "plyfit_version": __version__,
+        "command": command,
+        "card": card_path,
+        "material": getattr(card, "name", None),
+        "verdict": verdict,
+        "baseline": {"rmse_kPa": _r(state0["rmse_kPa"]), "parameters": base_params,
+                     "ci95": {n: ([_r(c[0]), _r(c[1])] if c else None) for n, c in state0["ci95"].items()},
+                     "mismatch": map0.as_list()},
+        "mismatch": map0.as_list(),
+        "findings": findings,
+        "not_identifiable": not_ident,
+        "final": {"rmse_kPa": _r(final_res.rmse_kPa), "parameters": final_params,
+                  "effects": list(current["effects"]),
+                  "ci95": {n: ([_r(c[0]), _r(c[1])] if c else None) for n, c in final_res.ci95.items()},
+                  "mismatch": final_map.as_list()},
+        "unexplained": unexplained,
+        "features": {"baseline": features0, "final": locator.features(final_res.model_kPa)},
+        "phases": [{"file": base.recordings[i].source, "rate_mm_min": base.recordings[i].rate_mm_min,
+                    **{ph: [_r(a, 4), _r(b, 4)] for ph, (a, b) in locator.phases[i].bounds_mm.items()}}
+                   for i in active],
+        "data_checks": [{k: v for k, v in c.items()} for c in checks],
+        "selection": steps,
+        "yardstick": {"z_critical": _r(map0.z_critical), "specimen_cv": {k: _r(v) for k, v in map0.cv.items()},
+                      "specimen_cv_assumed": map0.cv_assumed, "hx_bootstrap_resamples": n_boot,
+                      "method": ("z = replicate-mean residual / sqrt(specimen scatter/n + max(specimen "
+                                 "scatter, h(x) block-bootstrap realisation variance) + noise/n_eff); "
+                                 "Bonferroni over cells; >= 2 % of the cell's level")},
+        "settings": {"max_effects": max_effects, "workers": workers, "seed": seed,
+                     "effects_considered": list(effects or NAMES), "free": list(free_names),
+                     "segments": segments, "grid_points": grid_points,
+                     "thresholds": {"delta_aic_eff_max": select.DELTA_AIC_MAX,
+                                    "flagged_reduction_min": select.FLAGGED_REDUCTION,
+                                    "screen_flagged_reduction_min": select.SCREEN_FLAGGED_MIN}},
+        "warnings": warnings,
+        "seconds": _r(time.perf_counter() - t0, 4),
+        "timings_s": {k: _r(v, 4) for k, v in timings.items()},
+    }
+    doc = _clean(doc)
+    return Diagnosis(document=doc, baseline=state0, final=current, final_result=final_res,
+                     final_model=final_model, locator=locator, baseline_map=map0, final_map=final_map,
+                     seconds=time.perf_counter() - t0, timings=timings)
+
+
+def _clean(obj):
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    return obj
+
+
+def summary_text(doc: dict) -> str:
+    """A short plain-language summary of a diagnosis (what `plyfit diagnose` prints)."""
+    lines = []
+    b, f = doc["baseline"], doc["final"]
+    sig = [c for c in doc["mismatch"] if c["significant"]]
+    lines.append(f"{doc.get('material') or 'model'}: baseline RMSE {b['rmse_kPa']:.3g} kPa; "
+                 f"{len(sig)} of {len(doc['mismatch'])} rate x phase cells misfit"
+                 + (f" (largest: {sig[0]['rate_mm_min']:g} mm/min {sig[0]['phase']}, "
+                    f"{sig[0]['mean_residual_kPa']:+.2g} kPa, z = {sig[0]['z']:.1f})" if sig else ""))
+    for k, fd in enumerate(doc["findings"], 1):
+        ps = "; ".join(f"{n} = {p['value']:.3g}" + (f" [{p['ci95'][0]:.3g}, {p['ci95'][1]:.3g}]"
+                                                   if p.get("ci95") and None not in p["ci95"] else "")
+                       for n, p in fd["parameters"].items() if p.get("value") is not None)
+        ev = fd["evidence"]
+        held = ""
+        if ev.get("held_out_rmse_before") is not None:
+            unit = ev.get("unit", "kPa")
+            held = f"; held-out {ev['held_out_rmse_before']:.3g} -> {ev['held_out_rmse_after']:.3g} {unit}"
+        lines.append(f"finding {k}: {fd['effect']} ({ps}); RMSE {fd['rmse_kPa_before']:.3g} -> "
+                     f"{fd['rmse_kPa_after']:.3g} kPa{held}")
+        lines.append(f"  {fd['explanation']}")
+    verdict = {"no_mismatch": "no mismatch beyond specimen scatter and noise",
+               "explained": "explained: no structured misfit is left",
+               "unexplained": "unexplained structured misfit remains"}[doc["verdict"]]
+    lines.append(f"verdict: {doc['verdict']} ({verdict}); final RMSE {f['rmse_kPa']:.3g} kPa")
+    for u in doc.get("unexplained", [])[:5]:
+        lines.append(f"  unexplained: {u['rate_mm_min']:g} mm/min {u['phase']}: "
+                     f"{u['mean_residual_kPa']:+.3g} kPa (z = {u['z']:.1f})")
+    for e in doc["not_identifiable"]:
+        sh = ", ".join(f"{k} {v:+.0f} %" for k, v in e["parameter_shift_pct"].items())
+        lines.append(f"not identifiable: {e['effect']} would be absorbed by {', '.join(e['absorbed_by'])} "
+                     f"(at {', '.join(f'{k}={v:g}' for k, v in e['plausible_size'].items())}: {sh})")
+    return "\n".join(lines) + "\n"
