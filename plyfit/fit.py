@@ -81,6 +81,7 @@ class FitResult:
     stderr: dict[str, float | None]
     ci95: dict[str, tuple[float, float] | None]
     ci95_method: dict[str, str]
+    ci95_open: dict[str, tuple[bool, bool]]
     at_bound: dict[str, bool]
     identifiable: dict[str, bool]
     correlation: np.ndarray | None
@@ -369,10 +370,12 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
     ci_method: dict[str, str] = {}
     bound: dict[str, bool] = {}
     ident: dict[str, bool] = {}
+    ci_open: dict[str, tuple[bool, bool]] = {}
     for s in predictor.specs:
         n = s.name
         if n not in problem.free:
             stderr[n], ci95[n], ci_method[n], bound[n], ident[n] = None, None, "fixed", False, True
+            ci_open[n] = (False, False)
             continue
         j = problem.free.index(n)
         spec = problem.free_specs[j]
@@ -383,15 +386,23 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
             pr = prof[n]
             ci95[n] = (spec.from_x(pr["lower"]), spec.from_x(pr["upper"]))
             ci_method[n] = "profile"
-            ident[n] = not (pr["lower_open"] or pr["upper_open"])
+            ci_open[n] = (bool(pr["lower_open"]), bool(pr["upper_open"]))
+            flat = [pr[f"edge_z_{side}"] is not None and pr[f"{side}_open"] and pr[f"edge_z_{side}"] < 0.5 * q
+                    for side in ("lower", "upper")]
+            ident[n] = not any(flat)
         elif np.isfinite(se_x[j]):
             lo, hi = wald_interval(x_hat[j], se_x[j], q)
-            ident[n] = bool(se_x[j] < 1.0 and lo >= problem.lower[j] and hi <= problem.upper[j])
+            ident[n] = bool(se_x[j] < 1.0)
+            ci_open[n] = (bool(lo < problem.lower[j]), bool(hi > problem.upper[j]))
             lo, hi = max(lo, problem.lower[j]), min(hi, problem.upper[j])
             ci95[n] = (spec.from_x(lo), spec.from_x(hi))
             ci_method[n] = "wald_log" if spec.log else "wald"
         else:
             ci95[n], ci_method[n], ident[n] = None, "unavailable", False
+        if any(ci_open.get(n, (False, False))) and ident[n]:
+            ends = [e for e, o in zip(("lower", "upper"), ci_open[n]) if o]
+            warnings.append(f"the 95 % interval of {n} reaches its {' and '.join(ends)} bound "
+                            f"[{spec.lower:.4g}, {spec.upper:.4g}]: the true limit lies beyond it")
         if bound[n]:
             warnings.append(f"{n} = {values[n]:.4g} is at a bound of its range "
                             f"[{spec.lower:.4g}, {spec.upper:.4g}]")
@@ -463,7 +474,8 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
         free=list(problem.free),
         specs=[s.with_value(min(max(values[s.name], s.lower), s.upper), free=s.name in problem.free)
                for s in predictor.specs],
-        stderr=stderr, ci95=ci95, ci95_method=ci_method, at_bound=bound, identifiable=ident,
+        stderr=stderr, ci95=ci95, ci95_method=ci_method, ci95_open=ci_open, at_bound=bound,
+        identifiable=ident,
         correlation=corr, converged=converged, message=message, cost=cost,
         rmse_kPa=_rmse(all_res), weighted_rmse_kPa=math.sqrt(cost / problem.n),
         n_points=problem.n, n_eff=float(ess["n_eff"]), tau=float(ess["tau"]),

@@ -67,7 +67,8 @@ def fit_document(result: FitResult, predictor, *, card_path: str | None = None,
         ci = result.ci95.get(n)
         params[n] = {"value": result.values[n], "stderr": result.stderr.get(n),
                      "ci95": list(ci) if ci is not None else None,
-                     "ci95_method": result.ci95_method.get(n), "free": n in result.free,
+                     "ci95_method": result.ci95_method.get(n),
+                     "ci95_open": list(result.ci95_open.get(n, (False, False))), "free": n in result.free,
                      "at_bound": result.at_bound.get(n, False),
                      "identifiable": result.identifiable.get(n, True),
                      "n_eff": result.n_eff_parameters.get(n),
@@ -113,15 +114,17 @@ def fit_document(result: FitResult, predictor, *, card_path: str | None = None,
 def parameters_csv(result: FitResult) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["name", "value", "stderr", "ci95_low", "ci95_high", "ci95_method", "free", "at_bound",
-                "identifiable", "lower", "upper", "unit"])
+    w.writerow(["name", "value", "stderr", "ci95_low", "ci95_high", "ci95_method", "ci95_open", "free",
+                "at_bound", "identifiable", "lower", "upper", "unit"])
     specs = {s.name: s for s in result.specs}
     for n in result.names:
         ci = result.ci95.get(n)
         se = result.stderr.get(n)
         w.writerow([n, f"{result.values[n]:.8g}", "" if se is None else f"{se:.6g}",
                     "" if ci is None else f"{ci[0]:.8g}", "" if ci is None else f"{ci[1]:.8g}",
-                    result.ci95_method.get(n), str(n in result.free).lower(),
+                    result.ci95_method.get(n),
+                    "+".join(e for e, o in zip(("low", "high"), result.ci95_open.get(n, (False, False))) if o),
+                    str(n in result.free).lower(),
                     str(result.at_bound.get(n, False)).lower(),
                     str(result.identifiable.get(n, True)).lower(),
                     f"{specs[n].lower:.8g}", f"{specs[n].upper:.8g}", specs[n].unit])

@@ -26,7 +26,7 @@ import numpy as np
 
 from .fit_grid import group_rate_mm_min, rate_groups
 from .fit_predictor import ParameterSpec
-from .fit_problem import FitProblem
+from .fit_problem import FitProblem, solve_many
 
 
 def _startup_masks(problem: FitProblem, frac: float = 0.5) -> dict[int, np.ndarray]:
@@ -92,7 +92,7 @@ def paper_route(problem: FitProblem) -> dict:
         p1 = FitProblem(pred, problem.active, ["G_Pa"], fixed=v, specs=problem.specs,
                         weights=problem.weights_mode, robust=problem.robust,
                         masks=_startup_masks(problem))
-        s1 = p1.solve(p1.x_of(v), max_nfev=30, tol=1e-6)
+        s1 = solve_many([p1], [p1.x_of(v)], max_iter=25, tol=1e-6)[0]
         v["G_Pa"] = p1.values_of(s1.x)["G_Pa"]
         steps.append({"step": "G from start-up", "slope_estimate_G_Pa": g0, "G_Pa": v["G_Pa"],
                       "converged": s1.success})
@@ -101,7 +101,7 @@ def paper_route(problem: FitProblem) -> dict:
     if "k_min_per_s" in free:
         low = groups[0]
         p2 = problem.subproblem(["k_min_per_s"], fixed={**v, "a": 0.0}, active=low)
-        s2 = p2.solve(p2.x_of(v), max_nfev=30, tol=1e-6)
+        s2 = solve_many([p2], [p2.x_of(v)], max_iter=25, tol=1e-6)[0]
         v["k_min_per_s"] = p2.values_of(s2.x)["k_min_per_s"]
         steps.append({"step": "k_min from lowest rate (k_max = k_min)",
                       "rate_mm_min": group_rate_mm_min(pred.recordings, low),
@@ -109,15 +109,20 @@ def paper_route(problem: FitProblem) -> dict:
 
     # 3. k_max per higher rate (Eq. 10 with m = 0: k_max = k_min + a)
     kmax = []
-    if free & {"a", "m"}:
+    if free & {"a", "m"} and len(groups) > 1:
+        subs, starts, rates = [], [], []
         for g in groups[1:]:
             rate = group_rate_mm_min(pred.recordings, g)
             start = max(v["a"] * (rate / 60.0) ** v["m"], 1e-3)
             a_spec = ParameterSpec("a", start, 1e-4, 1e4)
-            p3 = problem.subproblem(["a"], fixed={**v, "m": 0.0, "a": start}, active=g,
-                                    specs={"a": a_spec})
-            s3 = p3.solve(p3.x_of({"a": start}), max_nfev=30, tol=1e-6)
-            k = v["k_min_per_s"] + p3.values_of(s3.x)["a"]
+            sub = problem.subproblem(["a"], fixed={**v, "m": 0.0, "a": start}, active=g,
+                                     specs={"a": a_spec})
+            subs.append(sub)
+            starts.append(sub.x_of({"a": start}))
+            rates.append(rate)
+        # the rates are independent one-parameter fits: solved together (one stacked call a round)
+        for rate, sub, s3 in zip(rates, subs, solve_many(subs, starts, max_iter=25, tol=1e-6)):
+            k = v["k_min_per_s"] + sub.values_of(s3.x)["a"]
             kmax.append({"rate_mm_min": rate, "k_max_per_s": float(k), "converged": s3.success})
 
     # 4. a, m from Eq. (10): log(k_max - k_min) = log a + m log V

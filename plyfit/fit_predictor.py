@@ -217,11 +217,19 @@ class ModelPredictor(Predictor):
         return out
 
     def predict_many(self, values_list, active=None, *, common_steps=False, coarse=False):
-        active = list(range(len(self.recordings))) if active is None else list(active)
+        """Batched evaluation; ``active`` is one list of recordings for all parameter sets, or
+        one list per parameter set (sub-fits on different recordings in one stacked call)."""
+        n_rec = len(self.recordings)
+        if active is None:
+            actives = [list(range(n_rec))] * len(values_list)
+        elif len(active) and isinstance(active[0], (list, tuple, range)):
+            actives = [list(a) for a in active]
+        else:
+            actives = [list(active)] * len(values_list)
         jobs = []
-        for v in values_list:
+        for v, act in zip(values_list, actives):
             try:
-                job = self.model_inputs(v, active)
+                job = self.model_inputs(v, act)
                 if coarse:
                     job = job.replace(options=replace(job.options, **COARSE))
             except (ComputationError, UsageError, FloatingPointError, ValueError,
@@ -230,7 +238,7 @@ class ModelPredictor(Predictor):
             jobs.append(job)
         trajs = evaluate_jobs(jobs, common_steps=common_steps, stats=self.stats)
         out: list[list | None] = []
-        for v, job, tr in zip(values_list, jobs, trajs):
+        for v, job, tr, active in zip(values_list, jobs, trajs, actives):
             if tr is None:
                 out.append(None)
                 continue

@@ -234,10 +234,8 @@ def solve_many(problems: Sequence[FitProblem], x0s: Sequence[np.ndarray], *, max
             for pt in pts:
                 values.append(prob.values_of(pt))
                 owners.append(k)
-        # all recordings any of the problems needs
-        active = sorted(set().union(*(problems[k].active for k in todo)))
-        labels = owners
-        preds = pred.predict_many(values, active, common_steps=labels)
+        actives = [problems[k].active for k in owners]   # each sub-fit only its recordings
+        preds = pred.predict_many(values, actives, common_steps=owners)
         by = {k: [] for k in todo}
         for k, pr in zip(owners, preds):
             by[k].append(pr)

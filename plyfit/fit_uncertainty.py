@@ -31,10 +31,12 @@ Measured (``tests/test_fit.py`` and the note in the report): on 40 synthetic dat
 white plus AR(1) noise (rho = 0.98 per sample) the 95 % intervals held the truth in 90-95 %
 of the cases for each parameter (benchmarks/bench_fit.py --coverage reproduces it).
 
-Flags: ``at_bound`` when the optimum lies within 1e-3 (in x) of a bound; ``identifiable``
-False when a profile reaches a bound before z reaches +-q on either side (a flat profile),
-or, without profiles, when the Wald interval leaves the bounds or the standard error of x
-exceeds 1 (a factor e in the value).
+Flags: ``at_bound`` when the optimum lies within 1e-3 (in x) of a bound. ``ci95_open``
+(lower, upper) when the profile reaches the parameter's bound before z reaches q: the
+interval is cut at the bound and the true limit lies beyond it. ``identifiable`` False
+when the profile is flat -- it reaches a bound with |z| < q/2, i.e. the data hardly
+distinguish the value from the bound's -- or, without profiles, when the standard error of
+x exceeds 1 (a factor e in the value) or the Jacobian is singular.
 """
 from __future__ import annotations
 
@@ -195,7 +197,8 @@ def profiles(problem: FitProblem, x_hat: np.ndarray, cost_min: float, js: Sequen
         else:
             direction = np.zeros(len(others))
         res = ProfileResult(name=name, lower=None, upper=None, lower_open=False, upper_open=False,
-                            refits=0, points=[(float(x_hat[j]), 0.0)], better=None)
+                            refits=0, points=[(float(x_hat[j]), 0.0)], better=None,
+                            edge_z_lower=None, edge_z_upper=None)
         results[name] = res
         se = float(se_x[j])
         step = q * se if np.isfinite(se) and se > 0 else 0.05 * span
@@ -235,12 +238,14 @@ def profiles(problem: FitProblem, x_hat: np.ndarray, cost_min: float, js: Sequen
             res["points"].append((t, z))
             if progress is not None:
                 progress()
+            at_edge = (t <= sd["lo"] + 1e-12) if side < 0 else (t >= sd["hi"] - 1e-12)
+            if at_edge:
+                res["edge_z_lower" if side < 0 else "edge_z_upper"] = abs(z)
+            if abs(z) < q and at_edge:        # the bound comes first: the interval is open there
+                sd["done"] = True
+                continue
             if abs(z - target) <= tol * q:
                 sd["found"], sd["done"] = t, True
-                continue
-            at_edge = (t <= sd["lo"] + 1e-12) if side < 0 else (t >= sd["hi"] - 1e-12)
-            if abs(z) < q and at_edge:
-                sd["done"] = True
                 continue
             xj = float(x_hat[sd["j"]])
             t_prev, z_prev = sd["t_prev"], sd["z_prev"]
@@ -268,7 +273,8 @@ def profiles(problem: FitProblem, x_hat: np.ndarray, cost_min: float, js: Sequen
                 if (z1 - target) * (z2 - target) <= 0 and z2 != z1:
                     found = t1 + (target - z1) * (t2 - t1) / (z2 - z1)
                     break
-        if found is None:
+        at_edge = res.get("edge_z_lower" if side < 0 else "edge_z_upper")
+        if found is None or (at_edge is not None and at_edge < q):
             found = sd["lo"] if side < 0 else sd["hi"]
             res["lower_open" if side < 0 else "upper_open"] = True
         res["lower" if side < 0 else "upper"] = float(found)

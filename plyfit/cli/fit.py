@@ -55,7 +55,8 @@ def _summary(doc: dict, out: Path) -> str:
             continue
         ci = p["ci95"]
         ci_s = f"[{_fmt(ci[0])}, {_fmt(ci[1])}]" if ci else "-"
-        flags = [f for f, on in (("at bound", p["at_bound"]), ("not identifiable", not p["identifiable"]))
+        flags = [f for f, on in (("at bound", p["at_bound"]), ("not identifiable", not p["identifiable"]),
+                                 ("interval cut at a bound", any(p.get("ci95_open") or ())))
                  if on]
         lines.append(f"  {name:<13}{_fmt(p['value']):>11}{_fmt(p['stderr']):>11}   {ci_s}"
                      + (f"  ({', '.join(flags)})" if flags else ""))

@@ -1,0 +1,169 @@
+"""Speed of `plyfit fit` (issue 3, section 7) and calibration of its intervals.
+
+    python benchmarks/bench_fit.py                   # sample_data/c_peek, ~30-60 s in all
+    python benchmarks/bench_fit.py --data sample_data/c_lmpaek --card configs/c_lmpaek.yaml
+    python benchmarks/bench_fit.py --coverage 40     # interval coverage on synthetic data (~1 min)
+
+What it measures on the 11 SYNTHETIC sample curves (5, 25, 125 mm/min x 3, 40 and 60 x 1,
+5 mm of travel), four free parameters, seed 0, default settings:
+
+1. The multi-start fit with its Jacobian-based uncertainty (``fit(..., profiles=False,
+   leave_one_rate_out=False)``): wall time and model evaluations per part. Target <= 5 s.
+2. The whole default fit as ``plyfit fit`` runs it (profiles and leave-one-rate-out),
+   in-process, plus writing the outputs and plots: wall time and evaluations per part.
+3. ``plyfit fit`` end to end as a user runs it (a subprocess: start-up, loading, plots).
+4. The reference: ONE run of the paper's own per-segment scheme (plain Python, RK4 with
+   dt = 0.01 s, every segment of the 1000-point h(x), every curve) over the same curves,
+   timed on ``--naive-segments`` segments and extrapolated linearly (its cost per segment
+   does not depend on h) -- the function of benchmarks/bench_model.py. Target: (2) in less
+   than half of it.
+
+"Model evaluations" count parameter sets integrated; "integrate calls" count calls of
+plyfit.model.integrate (several parameter sets are stacked into one call, see
+plyfit/fit_batch.py). Timings are wall clock on a shared machine: compare figures of one run.
+
+``--coverage N``: N synthetic data sets (the card's parameters, white 0.5 kPa + AR(1)
+0.5 kPa with rho = 0.98 per sample, full h(x), seeds 100..), each fitted with Wald intervals
+(``--coverage-profiles`` for profile intervals, slower); prints how often each 95 % interval
+holds the truth.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT / "tests"))
+
+import plyfit  # noqa: E402
+from plyfit.fit import BasePredictor, fit  # noqa: E402
+from plyfit.loaders import load_recordings  # noqa: E402
+
+
+def parts_table(result) -> str:
+    rows = [f"    {'part':<20}{'seconds':>9}{'evaluations':>13}{'integrate calls':>17}"]
+    for k, v in result.parts.items():
+        rows.append(f"    {k:<20}{v['seconds']:>9.2f}{v['evaluations']:>13d}{v['integrate_calls']:>17d}")
+    tot_e = sum(v["evaluations"] for v in result.parts.values())
+    tot_c = sum(v["integrate_calls"] for v in result.parts.values())
+    rows.append(f"    {'total (fit())':<20}{result.seconds:>9.2f}{tot_e:>13d}{tot_c:>17d}")
+    return "\n".join(rows)
+
+
+def coverage(card, n: int, profiles: bool) -> None:
+    from test_fit_synth import synthetic_recordings
+    truth = card.parameters.as_dict()
+    hits = {k: 0 for k in truth}
+    errs = {k: [] for k in truth}
+    t0 = time.perf_counter()
+    for k in range(n):
+        recs = synthetic_recordings(card, card.parameters, white_kPa=0.5, ar_kPa=0.5, rho=0.98, seed=100 + k)
+        r = fit(BasePredictor(card, recs), n_starts=0, profiles=profiles, leave_one_rate_out=False)
+        for name in truth:
+            lo, hi = r.ci95[name]
+            hits[name] += lo <= truth[name] <= hi
+            errs[name].append(r.values[name] / truth[name] - 1)
+    print(f"\n== coverage of the 95 % {'profile' if profiles else 'Wald'} intervals on {n} synthetic data sets "
+          f"({time.perf_counter() - t0:.0f} s)")
+    for name in truth:
+        print(f"    {name:<13} {100 * hits[name] / n:5.1f} %   rms error {100 * np.sqrt(np.mean(np.square(errs[name]))):.2f} %")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--card", default=str(ROOT / "configs" / "c_peek.yaml"))
+    ap.add_argument("--data", default=str(ROOT / "sample_data" / "c_peek"))
+    ap.add_argument("--naive-segments", type=int, default=10,
+                    help="segments of the naive reference's timed subset (extrapolated linearly)")
+    ap.add_argument("--skip-naive", action="store_true")
+    ap.add_argument("--skip-cli", action="store_true")
+    ap.add_argument("--coverage", type=int, default=0, help="run the coverage experiment with N data sets")
+    ap.add_argument("--coverage-profiles", action="store_true")
+    args = ap.parse_args(argv)
+
+    card = plyfit.load_card(args.card)
+    files = sorted(str(p) for p in Path(args.data).glob("*.csv"))
+    print(f"plyfit {plyfit.__version__}, Python {platform.python_version()}, numpy {np.__version__}, "
+          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
+    if args.coverage:
+        coverage(card, args.coverage, args.coverage_profiles)
+        return 0
+    recs = load_recordings(files, card=card)
+    rates = [r.rate_mm_min for r in recs]
+    print(f"card {args.card}; {len(recs)} recordings in {args.data} at "
+          f"{', '.join(f'{x:g}' for x in sorted(set(rates)))} mm/min "
+          f"({sum(r.n_points for r in recs)} samples); free G, k_min, a, m; seed 0; 48 adaptive segments; "
+          f"160-bin grid")
+
+    print("\n== 1. multi-start fit with Jacobian uncertainty (target <= 5 s)")
+    t0 = time.perf_counter()
+    r1 = fit(BasePredictor(card, recs), seed=0, profiles=False, leave_one_rate_out=False)
+    t1 = time.perf_counter() - t0
+    print(parts_table(r1))
+    print(f"    wall time {t1:.2f} s; converged {r1.converged}; RMSE {r1.rmse_kPa:.3f} kPa; "
+          + ", ".join(f"{k} {v:.4g}" for k, v in r1.values.items()))
+
+    print("\n== 2. whole default fit (profiles + leave-one-rate-out) and outputs, in-process")
+    from plyfit.fit_outputs import write_fit_outputs
+    t0 = time.perf_counter()
+    pred = BasePredictor(card, recs)
+    r2 = fit(pred, seed=0)
+    t_fit = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as tmp:
+        t_w = time.perf_counter()
+        write_fit_outputs(Path(tmp), r2, pred, card_path=args.card, command="bench")
+        t_write = time.perf_counter() - t_w
+    t2 = time.perf_counter() - t0
+    print(parts_table(r2))
+    print(f"    writing outputs and plots {t_write:.2f} s; wall time {t2:.2f} s")
+    for n in r2.free:
+        lo, hi = r2.ci95[n]
+        print(f"    {n:<13} {r2.values[n]:10.4g}  95 % [{lo:.4g}, {hi:.4g}]  n_eff {r2.n_eff_parameters[n]:.1f}")
+    print("    leave-one-rate-out RMSE [kPa]: " + ", ".join(
+        f"{row['rate_mm_min']:g}: {row['rmse_kPa']:.2f} (in fit {row['rmse_kPa_in_joint_fit']:.2f})"
+        for row in r2.leave_one_rate_out))
+
+    t3 = None
+    if not args.skip_cli:
+        print("\n== 3. `plyfit fit CARD DATA/*.csv --out DIR` end to end (subprocess)")
+        exe = Path(sys.executable).with_name("plyfit")
+        cmd = [str(exe) if exe.exists() else sys.executable, *([] if exe.exists() else ["-m", "plyfit"]),
+               "fit", args.card, *files, "--out", "", "--quiet"]
+        with tempfile.TemporaryDirectory() as tmp:
+            cmd[cmd.index("")] = str(Path(tmp) / "fit")
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            t3 = time.perf_counter() - t0
+        print(f"    exit code {proc.returncode}; wall time {t3:.2f} s")
+
+    if not args.skip_naive:
+        from bench_model import naive_reference
+        print("\n== 4. reference: the paper's per-segment scheme (RK4, dt = 0.01 s), one run over the curves")
+        full = card.interlayer_full.sorted()
+        k = max(1, min(args.naive_segments, full.n_segments))
+        idx = np.unique(np.linspace(0, full.n_segments - 1, k).round().astype(int))
+        travel = float(np.median([r.displacement_mm[-1] for r in recs]))
+        t0 = time.perf_counter()
+        naive_reference(card, [float(x) for x in full.h_m[idx]], [1.0 / idx.size] * idx.size, rates, travel)
+        t_sub = time.perf_counter() - t0
+        t_naive = t_sub * full.n_segments / idx.size
+        print(f"    {idx.size} of {full.n_segments} segments, {len(rates)} curves to {travel:.2f} mm: "
+              f"{t_sub:.2f} s -> extrapolated {t_naive:.1f} s")
+        print(f"\n== summary: multi-start + Jacobian {t1:.1f} s (target <= 5 s); whole default fit "
+              f"{t2:.1f} s in-process" + (f", {t3:.1f} s as a command" if t3 else "")
+              + f"; half of one naive run = {0.5 * t_naive:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
