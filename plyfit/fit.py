@@ -49,7 +49,7 @@ from .fit_grid import replicate_scatter_kPa
 from .fit_paper import paper_route
 from .fit_predictor import (BasePredictor, EffectPredictor, ModelPredictor, ParameterSpec,
                             Predictor, SHORT_NAMES, base_specs, resolve_names)
-from .fit_problem import PENALTY_KPA, FitProblem, solve_many
+from .fit_problem import PENALTY_KPA, FitProblem, irls_weights, solve_many
 from .fit_uncertainty import (UNCERTAINTY_METHOD, at_bound, covariance, effective_sample_size,
                               summarise_values, t_quantile, wald_interval)
 from .fit_uncertainty import profiles as profile_intervals
@@ -322,7 +322,10 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
         pred = problem.predict_x([x_hat])[0]
         r = problem.residual_of(pred)
         cost = problem.cost_of(r)
-        ess = effective_sample_size(problem, r)
+        # Robust loss: uncertainty from the IRLS-weighted residuals and Jacobian (the
+        # Gauss-Newton curvature of the soft-l1 cost), so profiles and errors share a scale.
+        w_u = irls_weights(problem, r)
+        ess = effective_sample_size(problem, r * w_u)
         J = None
         s2 = cost / max(problem.n - problem.p, 1)
         cov = {"se_x": np.full(problem.p, np.nan), "correlation": None, "cov_x": None,
@@ -330,7 +333,7 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
                "n_eff_x": np.full(problem.p, ess["n_eff"])}
         if uncertainty or profiles:
             J = problem.jacobian(x_hat, central=True)
-            cov = covariance(problem, J, r, cost, ess)
+            cov = covariance(problem, J * w_u[:, None], r * w_u, cost, ess)
             if cov["cov_x"] is None:
                 warnings.append("the Jacobian is (nearly) singular: some parameters are not "
                                 "determined by these recordings; standard errors not available")

@@ -193,7 +193,7 @@ class FitProblem:
                         str(res.message), int(res.nfev), int(res.njev or 0))
 
 
-def _irls(problem: FitProblem, r: np.ndarray) -> np.ndarray:
+def irls_weights(problem: FitProblem, r: np.ndarray) -> np.ndarray:
     """sqrt of rho'((r/f)^2) for the soft-l1 loss (1 for least squares)."""
     if problem.loss == "linear":
         return np.ones_like(r)
@@ -264,7 +264,7 @@ def solve_many(problems: Sequence[FitProblem], x0s: Sequence[np.ndarray], *, max
             if s["done"] or not prob.p:
                 continue
             # next trial: damped Gauss-Newton step (IRLS weights for the robust loss), projected
-            w = _irls(prob, s["r"])
+            w = irls_weights(prob, s["r"])
             Jw, rw = s["J"] * w[:, None], s["r"] * w
             g = Jw.T @ rw
             at_lo = (s["x"] <= prob.lower + 1e-12) & (g > 0)

@@ -2,7 +2,7 @@
 
 Data are synthetic (tests/test_fit_synth.py: full h(x), twice the time resolution, tester
 sampling), so the fit (48 or 96 adaptive segments, default steps, binned grid) never sees
-its own output. Runtime about 60-90 s on 2 cores.
+its own output. Runtime about 35 s on 2 cores (plus ~25 s for the slow coverage test).
 """
 from __future__ import annotations
 
@@ -164,6 +164,21 @@ def test_noisy_data_truth_inside_the_95_intervals_and_within_5_percent(peek_card
     assert res.n_eff < 0.3 * res.n_points
     # and the stated uncertainty is not absurdly wide either (noise is small)
     assert res.stderr["G_Pa"] / res.values["G_Pa"] < 0.03
+
+
+@pytest.mark.slow
+def test_interval_coverage_on_twenty_noisy_data_sets(peek_card):
+    """Calibration: the 95 % intervals (Wald, same scale as the profiles) hold the truth in
+    most of 20 independent noisy data sets (binomial: >= 16 of 20 unless coverage < ~88 %)."""
+    truth = peek_card.parameters
+    hits = dict.fromkeys(NAMES, 0)
+    for k in range(20):
+        recs = synthetic_recordings(peek_card, truth, white_kPa=0.5, ar_kPa=0.5, rho=0.98, seed=100 + k)
+        res = fit(BasePredictor(peek_card, recs), n_starts=0, profiles=False, leave_one_rate_out=False)
+        for n in NAMES:
+            lo, hi = res.ci95[n]
+            hits[n] += lo <= getattr(truth, n) <= hi
+    assert all(h >= 16 for h in hits.values()), hits
 
 
 def test_ignoring_autocorrelation_would_give_too_narrow_intervals(peek_card):

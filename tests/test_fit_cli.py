@@ -1,7 +1,7 @@
 """`plyfit fit` end to end: files, contract of fit.json, fitted card round trip, exit codes.
 
-Recordings are SYNTHETIC (tests/test_fit_synth.py) written in the v1 format. Runtime
-about 30-40 s on 2 cores (one full default fit of 5 small curves, several short ones).
+Recordings are SYNTHETIC (tests/test_fit_synth.py) written in the v1 format, plus the
+README's command on sample_data/c_peek. Runtime about 25 s on 2 cores.
 """
 from __future__ import annotations
 
@@ -226,7 +226,6 @@ def test_not_converged_exits_1_with_results_written(data, tmp_path, monkeypatch)
     assert (out / "card.fitted.yaml").is_file()
 
 
-@pytest.mark.slow
 def test_readme_command_on_the_sample_data(tmp_path):
     files = sorted(str(p) for p in (ROOT / "sample_data" / "c_peek").glob("*.csv"))
     rc, stdout, err = run(["fit", CARD, *files, "--out", tmp_path / "fit_peek"])
