@@ -21,9 +21,14 @@ How (decisions made here; details in the modules named):
   Jacobian whose points are integrated in one stacked model call (:mod:`plyfit.fit_batch`).
 * Multi-start: ``n_starts`` Latin-hypercube points (seeded) in the start box around the
   initial values are *screened* with a coarse time step (cheap, ranks costs correctly);
-  the initial point and the best ``n_refine - 1`` points are refined for a few iterations
-  at full resolution and the best one is polished to convergence. A model failure inside
-  the objective is penalised (:mod:`plyfit.fit_problem`), never raised.
+  the initial point and the best ``n_refine - 1`` points are refined for a few rounds at
+  full resolution, in lockstep (:func:`plyfit.fit_problem.solve_many`: one stacked model
+  call per round for all of them), and the best one is polished to convergence by
+  ``least_squares``. A model failure inside the objective is penalised
+  (:mod:`plyfit.fit_problem`), never raised.
+* Profiles and leave-one-rate-out refits also run in lockstep, so the whole default fit of
+  the 11 sample curves costs ~750 model evaluations in ~120 integrate calls
+  (``benchmarks/bench_fit.py``).
 * ``robust=True``: bins use the median of their samples and the loss is soft-l1 with a scale
   from the median absolute residual of a first (least-squares) fit -- for load-cell spikes.
 * ``init="paper"``: the paper's stepwise route (:mod:`plyfit.fit_paper`) gives the start;

@@ -355,3 +355,30 @@ def test_effect_predictor_adds_a_parameter(peek_card):
     lo, hi = res.ci95["offset_kPa"]
     assert lo < 1.5 < hi
     assert max(abs(e) for e in rel_err(res, truth).values()) < 0.01
+
+
+def test_a_measured_ramp_in_d_t_is_used_as_the_sliding_history(peek_card):
+    """An actuator that reaches 60 mm/min only after 0.5 s: the fit must follow the measured
+    d(t) (plyfit.recording.sliding_history_of), not assume a constant rate."""
+    from dataclasses import replace as dc_replace
+
+    from plyfit.model import SlidingHistory, integrate
+    truth = peek_card.parameters
+    v = 1.0
+    hist = SlidingHistory.from_velocity([0.0, 0.5, 3.0], [0.0, v, v])
+    traj = integrate(peek_card.material, truth, peek_card.interlayer_full, [hist],
+                     dc_replace(peek_card.options, resolution=2.0))[0]
+    t = np.arange(0.0, 3.0 + 1e-9, 0.01)
+    ramp = Recording(t, hist.displacement_at(t), traj.sample(t) * 1e-3, 60.0, source="ramp.csv")
+    others = synthetic_recordings(peek_card, truth, plan=((5.0, 1), (25.0, 1), (125.0, 1)), travel_mm=2.5)
+    pred = BasePredictor(peek_card, [ramp, *others], segments=96)
+    assert pred.histories[pred.history_of[0]].kind == "displacement"   # the measured d(t)
+    res = fit(pred, n_starts=0, profiles=False, leave_one_rate_out=False)
+    assert max(abs(e) for e in rel_err(res, truth).values()) < 0.01
+    assert res.recordings[0]["rmse_kPa"] < 0.1
+    # assuming a constant 60 mm/min from t = 0 instead would misfit the start-up badly
+    const = Recording(t, 1.0 * t, ramp.shear_stress_kPa, 60.0)
+    pred_c = BasePredictor(peek_card, [const, *others], segments=96)
+    assert pred_c.histories[pred_c.history_of[0]].kind == "velocity"
+    bad = pred_c(res.values)[0] - pred_c.grids[0].measured_kPa
+    assert np.sqrt(np.mean(bad ** 2)) > 10 * res.recordings[0]["rmse_kPa"]
