@@ -21,7 +21,8 @@ WEIGHTS = ("equal", "scatter")
 def _command_line(card_path, recordings, out, free, seed, starts, robust, init, weights, no_profiles,
                   no_loro, segments, grid_points, columns, rate) -> str:
     """A canonical command line that reproduces the fit (recorded in fit.json and the card)."""
-    parts = ["plyfit", "fit", str(card_path), *map(str, recordings), "--out", str(out)]
+    parts = ["plyfit", "fit", str(card_path), *map(str, recordings)]
+    parts += ["--out", str(out)] if out is not None else ["--json"]
     parts += ["--free", free, "--seed", str(seed), "--starts", str(starts), "--init", init]
     parts += ["--weights", weights, "--segments", str(segments), "--grid-points", str(grid_points)]
     if robust:
@@ -78,8 +79,9 @@ def fit_cmd(
     card_path: Path = typer.Argument(..., metavar="CARD", help="Material card (YAML)."),
     recordings: List[str] = typer.Argument(..., metavar="RECORDING...",
                                            help="Recordings (v1 CSV or tester exports); '-' reads stdin."),
-    out: Path = typer.Option(..., "--out", "-o", help="Output folder (fit.json, parameters.csv, "
-                             "card.fitted.yaml, curves.csv, fit.png, residuals.png)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (fit.json, parameters.csv, "
+                                       "card.fitted.yaml, curves.csv, fit.png, residuals.png); may be "
+                                       "omitted with --json (pipelines: only fit.json, on stdout)."),
     free: str = typer.Option("G,k_min,a,m", "--free", help="Parameters to fit, comma-separated: "
                              "G, k_min, a, m (or G_Pa, k_min_per_s); the others keep the card's values."),
     seed: int = typer.Option(0, "--seed", help="Seed of the Latin-hypercube multi-start."),
@@ -110,6 +112,8 @@ def fit_cmd(
     Exit code 1 (results still written, "converged": false) when the fit did not converge.
 
         plyfit fit configs/c_peek.yaml sample_data/c_peek/*.csv --out fit_peek
+
+        plyfit simulate configs/c_peek.yaml --rate 25 | plyfit fit configs/c_peek.yaml - --json
     """
     from ..fit import BasePredictor, fit
     from ..fit_outputs import write_fit_outputs
@@ -126,10 +130,13 @@ def fit_cmd(
         raise UsageError(f"--segments must be >= 1, got {segments}")
     if grid_points < 10:
         raise UsageError(f"--grid-points must be >= 10, got {grid_points}")
+    if out is None and not as_json:
+        raise UsageError("give --out DIR for the fit outputs (or --json for fit.json on stdout only)")
     card = load_card(card_path)
     free_names = resolve_names(free, base_specs(card.parameters))
-    out_dir = OutputDir(out, force)
-    out_dir.check()
+    out_dir = OutputDir(out, force) if out is not None else None
+    if out_dir is not None:
+        out_dir.check()
     progress = Progress(quiet)
     recs = load_recordings(recordings, columns=columns, rate_mm_min=rate, card=card)
     loading_warnings = []
@@ -150,13 +157,21 @@ def fit_cmd(
                  progress=progress)
     for w in result.warnings:
         progress.note(w)
-    with out_dir as stage:
-        doc = write_fit_outputs(stage, result, predictor, card_path=str(card_path), target=out,
-                                command=command, loading_warnings=loading_warnings)
+    if out_dir is not None:
+        with out_dir as stage:
+            doc = write_fit_outputs(stage, result, predictor, card_path=str(card_path), target=out,
+                                    command=command, loading_warnings=loading_warnings)
+    else:  # --json without --out: build the documents in a scratch folder, keep only fit.json
+        import tempfile
+        with tempfile.TemporaryDirectory(prefix="plyfit-fit-") as scratch:
+            doc = write_fit_outputs(Path(scratch), result, predictor, card_path=str(card_path),
+                                    target=Path(scratch), command=command,
+                                    loading_warnings=loading_warnings)
     if as_json:
         sys.stdout.write(json.dumps(doc, indent=2) + "\n")
     elif not quiet:
         sys.stdout.write(_summary(doc, out))
     if not result.converged:
-        raise ComputationError(f"the fit did not converge ({result.message}); results are in {out} "
+        where = f"results are in {out}" if out is not None else "fit.json is on stdout"
+        raise ComputationError(f"the fit did not converge ({result.message}); {where} "
                                "with \"converged\": false")
