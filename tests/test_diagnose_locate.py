@@ -89,7 +89,26 @@ def test_significance_threshold_is_bonferroni_over_cells():
     recs, grids, pred = _series(rng)
     mp = Locator(recs, grids).map(pred)
     from scipy.stats import norm
-    assert mp.z_critical == pytest.approx(norm.ppf(1 - 0.05 / (2 * len(mp.cells))))
+    n_tests = len(mp.cells) + len(mp.info["rows"])        # cells and phase rows
+    assert mp.z_critical == pytest.approx(norm.ppf(1 - 0.05 / (2 * n_tests)))
+
+
+def test_a_consistent_small_misfit_of_one_phase_is_seen_in_its_row():
+    rng = np.random.default_rng(5)
+    recs, grids, pred = _series(rng, shift_late=-1.6, rates=(5.0, 25.0, 60.0, 125.0, 200.0))
+    loc = Locator(recs, grids)
+    mp0 = loc.map(pred)
+    late = [mp0.cell(r, "late") for r in mp0.rates_mm_min]
+    assert max(abs(c.z) for c in late) < mp0.z_critical      # no single late cell stands out
+    # with the model's own error independent between rates the row adds the evidence up
+    corr = {ph: {"rates": [round(r, 9) for r in mp0.rates_mm_min], "matrix": np.eye(5).tolist()}
+            for ph in ("start-up", "peak", "decay", "steady", "late")}
+    mp = loc.map(pred, cv=mp0.cv, realisation={"var": {}, "corr": corr})
+    row = next(r for r in mp.info["rows"] if r["phase"] == "late")
+    assert row["significant"] and row["z"] < 0
+    assert {c.phase for c in mp.significant} == {"late"}
+    # fully correlated (the conservative default) it does not
+    assert not next(r for r in mp0.info["rows"] if r["phase"] == "late")["significant"]
 
 
 def test_a_larger_realisation_variance_lowers_z():

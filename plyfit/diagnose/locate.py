@@ -39,9 +39,14 @@ Significance of a cell (rate group g, phase c) -- decided here, see also the REA
 * var(M_gc) = cv_c^2 L_gc^2 / n_g + max(cv_c^2 L_gc^2, v_gc) + mean_i(se_ic^2) / n_g and
   z_gc = M_gc / sqrt(var), with M_gc the mean of m_ic over the n_g replicates and L_gc the
   cell's mean stress level.
+* Phase rows: the same phase at all rates, sum of M_gc over rates; specimen scatter and
+  noise add independently, the model's own realisation error with the correlation between
+  rates that the h(x) bootstrap shows. A consistent misfit of one phase at every rate (a
+  contact area that shrinks, a drift) is seen here before any single cell is significant.
 * A cell is significant when |z| exceeds the Bonferroni-corrected two-sided 5 % normal
-  quantile over all cells of the map and the mean residual is at least 2 % of the cell's
-  level (practical relevance).
+  quantile over all cells and rows of the map and the mean residual is at least 2 % of the
+  cell's level (practical relevance); a row likewise. The cells of a significant row that
+  lean the same way (|z| >= 1) are flagged with it.
 
 Calibration (``python tests/blind/run_blind.py``): on clean synthetic series (specimen
 h(x) realisations, scatter of G and k_min, tester noise) the largest |z| stays well below
@@ -66,6 +71,7 @@ MIN_BINS = 3
 DEFAULT_CV = 0.03
 RELEVANT_FRACTION = 0.02
 FAMILY_ALPHA = 0.05
+ROW_MEMBER_Z = 1.0
 
 
 def _running(x: np.ndarray, k: int, how: str) -> np.ndarray:
@@ -276,15 +282,18 @@ class Locator:
             realisation: dict | None = None, cv_assumed: bool = False) -> MismatchMap:
         """The rate x phase map of ``model`` (predictions on the grids, one per recording).
 
-        ``cv`` and ``realisation`` (variance per (rate, phase), :func:`realisation_variance`)
-        fix the yardstick -- measured once for the baseline and kept for every model
-        compared, so that no model is judged on a yardstick of its own.
+        ``cv`` and ``realisation`` (:func:`realisation_variance`: variance per (rate, phase)
+        cell and, per phase, the correlation between rates) fix the yardstick -- measured
+        once for the baseline and kept for every model compared, so that no model is judged
+        on a yardstick of its own.
         """
         m, se2, nb, lev = self.cell_means(model)
         assumed = cv_assumed
         if cv is None:
             cv, assumed = self.specimen_cv(m, se2, lev)
         realisation = realisation or {}
+        r_var = realisation.get("var", {}) if "var" in realisation else realisation
+        r_corr = realisation.get("corr", {}) if "var" in realisation else {}
         raw = []
         for g in self.groups:
             rate = self.group_rate(g)
@@ -296,16 +305,50 @@ class Locator:
                 M = float(np.mean([m[i][ph] for i in members]))
                 L = float(np.mean([lev[i][ph] for i in members]))
                 spec = (cv[ph] * L) ** 2
-                own = max(spec, float(realisation.get((round(rate, 9), ph), 0.0)))
-                var = spec / n + own + float(np.mean([se2[i][ph] for i in members])) / n
+                own = max(spec, float(r_var.get((round(rate, 9), ph), 0.0)))
+                indep = spec / n + float(np.mean([se2[i][ph] for i in members])) / n
+                var = indep + own
                 se = float(np.sqrt(var)) if var > 0 else float("inf")
                 raw.append((rate, ph, M, M / se if se > 0 else 0.0, L, n,
-                            int(sum(nb[i][ph] for i in members)), se))
-        n_cells = max(len(raw), 1)
-        zc = float(_stats.norm.ppf(1.0 - FAMILY_ALPHA / (2.0 * n_cells)))
-        cells = [Cell(rate, ph, M, z, bool(abs(z) > zc and abs(M) >= RELEVANT_FRACTION * L), L, n, k, se)
-                 for rate, ph, M, z, L, n, k, se in raw]
-        return MismatchMap(cells, zc, dict(cv), assumed, [self.group_rate(g) for g in self.groups])
+                            int(sum(nb[i][ph] for i in members)), se, indep, own))
+        # Phase rows: one phase across all rates. Specimen scatter and noise are independent
+        # between rates; the model's own realisation error is not (one h(x) for all rates):
+        # its correlation between rates is the h(x) bootstrap's (fully correlated if unknown).
+        rows = []
+        for ph in PHASES:
+            rr = [x for x in raw if x[1] == ph]
+            if len(rr) < 2:
+                continue
+            rates = [round(x[0], 9) for x in rr]
+            R = np.ones((len(rr), len(rr)))
+            known = r_corr.get(ph)
+            if known is not None:
+                idx = [known["rates"].index(r) if r in known["rates"] else None for r in rates]
+                for a, ia in enumerate(idx):
+                    for b, ib in enumerate(idx):
+                        if ia is not None and ib is not None:
+                            R[a, b] = known["matrix"][ia][ib]
+                np.fill_diagonal(R, 1.0)
+            own = np.sqrt([x[9] for x in rr])
+            var = float(sum(x[8] for x in rr) + own @ R @ own)
+            S = float(sum(x[2] for x in rr))
+            Lsum = float(sum(x[4] for x in rr))
+            rows.append({"phase": ph, "sum_residual_kPa": S, "z": S / np.sqrt(var) if var > 0 else 0.0,
+                         "level_kPa": Lsum, "n_rates": len(rr)})
+        n_tests = max(len(raw) + len(rows), 1)
+        zc = float(_stats.norm.ppf(1.0 - FAMILY_ALPHA / (2.0 * n_tests)))
+        for row in rows:
+            row["significant"] = bool(abs(row["z"]) > zc and abs(row["sum_residual_kPa"]) >= RELEVANT_FRACTION
+                                      * row["level_kPa"])
+        cells = []
+        for rate, ph, M, z, L, n, k, se, _, _ in raw:
+            sig = bool(abs(z) > zc and abs(M) >= RELEVANT_FRACTION * L)
+            row = next((r_ for r_ in rows if r_["phase"] == ph), None)
+            via_row = bool(row is not None and row["significant"] and np.sign(z) == np.sign(row["z"])
+                           and abs(z) >= ROW_MEMBER_Z and abs(M) >= RELEVANT_FRACTION * L)
+            cells.append(Cell(rate, ph, M, z, sig or via_row, L, n, k, se))
+        return MismatchMap(cells, zc, dict(cv), assumed, [self.group_rate(g) for g in self.groups],
+                           info={"rows": rows})
 
     def features(self, model: Sequence[np.ndarray]) -> list[dict]:
         """Per rate group: mean measured and model features and their difference."""
@@ -387,4 +430,17 @@ def realisation_variance(locator: "Locator", base, values: dict, jacobian: np.nd
                         cells.setdefault((rate, ph), []).append(float(np.mean(vals)))
     finally:
         base.interlayer = saved
-    return {k: float(np.var(v, ddof=1)) for k, v in cells.items() if len(v) >= 3}
+    var = {k: float(np.var(v, ddof=1)) for k, v in cells.items() if len(v) >= 3}
+    corr = {}
+    for ph in PHASES:
+        keys = [k for k in cells if k[1] == ph and len(cells[k]) >= 3]
+        lens = {len(cells[k]) for k in keys}
+        if len(keys) < 2 or len(lens) != 1:
+            continue
+        X = np.array([cells[k] for k in keys])
+        sd = X.std(axis=1, ddof=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            C = np.corrcoef(X) if np.all(sd > 0) else np.ones((len(keys), len(keys)))
+        C = np.where(np.isfinite(C), np.clip(C, -1.0, 1.0), 1.0)
+        corr[ph] = {"rates": [k[0] for k in keys], "matrix": C.tolist()}
+    return {"var": var, "corr": corr}

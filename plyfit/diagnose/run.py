@@ -350,12 +350,13 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
                      "ci95": {n: ([_r(c[0]), _r(c[1])] if c else None) for n, c in state0["ci95"].items()},
                      "mismatch": map0.as_list()},
         "mismatch": map0.as_list(),
+        "mismatch_rows": _rows(map0),
         "findings": findings,
         "not_identifiable": not_ident,
         "final": {"rmse_kPa": _r(final_res.rmse_kPa), "parameters": final_params,
                   "effects": list(current["effects"]),
                   "ci95": {n: ([_r(c[0]), _r(c[1])] if c else None) for n, c in final_res.ci95.items()},
-                  "mismatch": final_map.as_list()},
+                  "mismatch": final_map.as_list(), "mismatch_rows": _rows(final_map)},
         "unexplained": unexplained,
         "features": {"baseline": features0, "final": locator.features(final_res.model_kPa)},
         "phases": [{"file": base.recordings[i].source, "rate_mm_min": base.recordings[i].rate_mm_min,
@@ -363,7 +364,8 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
                    for i in active],
         "data_checks": [{k: v for k, v in c.items()} for c in checks],
         "selection": steps,
-        "yardstick": {"z_critical": _r(map0.z_critical), "specimen_cv": {k: _r(v) for k, v in map0.cv.items()},
+        "yardstick": {"z_critical": _r(map0.z_critical),
+                      "hx_bootstrap_correlation": {ph: v for ph, v in realisation.get("corr", {}).items()}, "specimen_cv": {k: _r(v) for k, v in map0.cv.items()},
                       "specimen_cv_assumed": map0.cv_assumed, "hx_bootstrap_resamples": n_boot,
                       "method": ("z = replicate-mean residual / sqrt(specimen scatter/n + max(specimen "
                                  "scatter, h(x) block-bootstrap realisation variance) + noise/n_eff); "
@@ -382,6 +384,11 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
     return Diagnosis(document=doc, baseline=state0, final=current, final_result=final_res,
                      final_model=final_model, locator=locator, baseline_map=map0, final_map=final_map,
                      seconds=time.perf_counter() - t0, timings=timings)
+
+
+def _rows(mp) -> list[dict]:
+    return [{"phase": r["phase"], "sum_residual_kPa": _r(r["sum_residual_kPa"], 5), "z": _r(r["z"], 4),
+             "n_rates": r["n_rates"], "significant": bool(r["significant"])} for r in mp.info.get("rows", [])]
 
 
 def _clean(obj):

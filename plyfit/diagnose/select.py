@@ -35,11 +35,12 @@ Steps (greedy forward selection, at most ``max_effects`` effects):
 4. **Identifiability** (:func:`absorption`): each catalogue effect not in the final model is
    simulated at its plausible size on top of the final model (noise-free, on the
    recordings' own grids and histories), and the final model *without* it is refitted to
-   that simulation. When the refit leaves no significant cell on the real data's yardstick,
-   removes at least half of the cell-level change the effect made, and moves some fitted
-   parameter by more than two of its standard errors, the effect is absorbed: it is listed
-   as not identifiable with those parameters (``absorbed_by``) and how far every fitted
-   parameter moved (``parameter_shift_pct``).
+   that simulation. When the effect matters at that size (>= 0.5 kPa in some cell), the
+   refit takes it up (it was visible before the refit, or the refit removed at least half of
+   it), leaves no significant cell on the real data's yardstick and moves some fitted
+   parameter by 5 % or more (or two standard errors), the effect is not identifiable from
+   these recordings: it is listed with those parameters (``absorbed_by``), how far every
+   fitted parameter moved (``parameter_shift_pct``) and how much of it the refit absorbed.
 """
 from __future__ import annotations
 
@@ -61,7 +62,9 @@ SCREEN_FLAGGED_MIN = 0.2
 MAX_REFITS = 4
 LORO_NFEV = 15
 ABSORB_NFEV = 20
+ABSORB_MIN_KPA = 0.5
 ABSORBED_FRACTION = 0.5
+SHIFT_PCT = 5.0
 
 
 # --- the model context, in the main process and in every worker ----------------------------
@@ -429,10 +432,15 @@ def _max_cell(mp) -> float:
 def absorption_entry(result: dict, locator, yardstick: dict, final: dict) -> dict | None:
     """Turn an absorption simulation into a ``not_identifiable`` entry, or None (module docstring, 4).
 
-    Listed when, after the refit, no cell of the map is significant on the real data's
-    yardstick, the refit removed at least half of the cell-level change the effect caused
-    (the baseline parameters mimic it -- not merely "too small to see"), and at least one
-    parameter moved by more than two of its standard errors.
+    Listed when the effect changes some cell by at least 0.5 kPa at its plausible size, after
+    the refit no cell of the map is significant on the real data's yardstick (these
+    recordings could not reveal it), the refit took it up -- it would have been visible
+    without the refit, or the refit removed at least half of its cell-level change -- and at
+    least one parameter moved by 5 % or more (or by more than two of its standard errors):
+    those are ``absorbed_by``. An effect that is merely too small to see at that size and
+    is not mimicked by the parameters is not listed. ``absorbed_fraction`` (share of the
+    cell-level change the refit took up) tells a near-exact confounding (close to 1) from
+    an effect that the refit hides in the specimen scatter.
     """
     before = locator.map(_as_model(locator, result["y_sim"], result["y_final"]), **yardstick)
     after = locator.map(_as_model(locator, result["y_sim"], result["y_refit"]), **yardstick)
@@ -440,7 +448,8 @@ def absorption_entry(result: dict, locator, yardstick: dict, final: dict) -> dic
         return None
     rms_b = _rms_cells(before)
     rms_a = _rms_cells(after)
-    if rms_b <= 0 or rms_a > ABSORBED_FRACTION * rms_b:
+    absorbed_fraction = 1.0 - rms_a / rms_b if rms_b > 0 else 0.0
+    if _max_cell(before) < ABSORB_MIN_KPA or not (before.significant or absorbed_fraction >= ABSORBED_FRACTION):
         return None
     shift, absorbed = {}, []
     for name, v in result["refit"].items():
@@ -450,8 +459,7 @@ def absorption_entry(result: dict, locator, yardstick: dict, final: dict) -> dic
         pct = 100.0 * (v / v0 - 1.0)
         shift[name] = round(pct, 2)
         se = final["stderr"].get(name)
-        big = abs(v - v0) > 2.0 * se if se else abs(pct) > 5.0
-        if big and abs(pct) >= 1.0:
+        if abs(pct) >= SHIFT_PCT or (se and abs(v - v0) > 2.0 * se and abs(pct) >= 1.0):
             absorbed.append(name)
     if not absorbed:
         return None
@@ -461,9 +469,10 @@ def absorption_entry(result: dict, locator, yardstick: dict, final: dict) -> dic
             "misfit_before_refit_kPa": _r(_max_cell(before), 4),
             "misfit_after_refit_kPa": _r(_max_cell(after), 4),
             "visible_before_refit": bool(before.significant),
+            "absorbed_fraction": _r(absorbed_fraction, 3),
             "note": (f"at this size the effect changes the rate x phase cells by up to "
-                     f"{_max_cell(before):.2g} kPa; a refit of {', '.join(absorbed)} follows it to "
-                     f"{_max_cell(after):.2g} kPa, inside specimen scatter and noise")}
+                     f"{_max_cell(before):.2g} kPa; after a refit ({', '.join(absorbed)} move) "
+                     f"{_max_cell(after):.2g} kPa are left, inside specimen scatter and noise")}
 
 
 def _rms_cells(mp) -> float:

@@ -44,9 +44,9 @@ BLIND_SIZES = {
     "temperature_offset": {"temperature_offset_C": -10.0},
     "kc_ratio": {"kc_ratio": 2.0},
     "forced_disentanglement": {"k_f_per_s": 4.0},
-    "second_branch": {"branch2_fraction": 0.03},
+    "second_branch": {"branch2_fraction": 0.2},
     "partial_entanglement": {"za0": 0.8},
-    "squeeze_flow": {"thinning_per_min": 0.5},
+    "squeeze_flow": {"thinning_per_min": 1.0},
     # outside the catalogue: a lump of extra friction passing at 3 mm (e.g. a resin-rich or
     # contaminated patch of the ply), the same at every rate
     "bump": {"amplitude_kPa": 5.0, "centre_mm": 3.0, "width_mm": 0.5},

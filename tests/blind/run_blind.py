@@ -31,8 +31,7 @@ from plyfit.diagnose.effects import NAMES  # noqa: E402
 
 #: Decided from the evidence of the blind runs (README.md): which effects a refit absorbs at
 #: a realistic size with this test plan (5, 25, 40, 60, 125 mm/min, 5 mm).
-CONFOUNDED = ("rig_compliance", "kc_ratio", "forced_disentanglement", "partial_entanglement",
-              "second_branch", "temperature_offset")
+CONFOUNDED = ("rig_compliance", "kc_ratio", "forced_disentanglement", "partial_entanglement")
 IDENTIFIABLE = tuple(n for n in NAMES if n not in CONFOUNDED)
 CLEAN_SEEDS = (301, 302, 303, 304, 305)
 

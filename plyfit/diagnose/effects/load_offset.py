@@ -29,7 +29,7 @@ EFFECT = LoadOffset(
     physics=PHYSICS,
     parameters=(EffectParameter("offset_kPa", 0.0, -20.0, 20.0, 0.5, "kPa",
                                 "zero offset of the load cell, as shear stress"),
-                EffectParameter("drift_kPa_per_min", 0.0, -20.0, 20.0, 0.5, "kPa/min",
+                EffectParameter("drift_kPa_per_min", 0.0, -20.0, 20.0, 0.2, "kPa/min",
                                 "drift of the load-cell zero with time")),
     stage=2,
     signature="every phase and rate by the same amount (offset); slow tests more (drift)",

@@ -34,7 +34,7 @@ EFFECT = SecondBranch(
     name="second_branch",
     summary="beyond the marginal regime the wall stress rises above tau_c2 (Fig. 2)",
     physics=PHYSICS,
-    parameters=(EffectParameter("branch2_fraction", 0.0, 0.0, 0.2, 0.02, "-",
+    parameters=(EffectParameter("branch2_fraction", 0.0, 0.0, 0.3, 0.1, "-",
                                 "fraction of the excess shear rate that slip does not relieve"),),
     stage=0,
     signature="steady and late phases, rising with the rate",

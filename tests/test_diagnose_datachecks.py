@@ -1,0 +1,79 @@
+"""Checks on the recordings themselves: recover a known actuator ramp and load-cell offset, and
+report nothing for a straight d(t) and a zero-mean pre-load."""
+import numpy as np
+import pytest
+
+from plyfit.diagnose.datachecks import check_actuator_ramp, check_load_offset, fit_ramp
+from plyfit.recording import Recording
+
+
+def ar1(rng, n, rho, sd):
+    e = rng.normal(0, sd * np.sqrt(1 - rho ** 2), n)
+    x = np.empty(n)
+    x[0] = rng.normal(0, sd)
+    for i in range(1, n):
+        x[i] = rho * x[i - 1] + e[i]
+    return x
+
+
+def recording(rng, rate, ramp_s=0.0, pre_kPa=None, fs=100.0, travel=5.0):
+    v = rate / 60.0
+    T = travel / v + ramp_s
+    t = np.arange(0.0, T, 1.0 / fs)
+    d = v * (t - ramp_s * (1 - np.exp(-t / ramp_s))) if ramp_s > 0 else v * t
+    d = np.maximum.accumulate(np.round((d + rng.normal(0, 0.0005, t.size)) / 0.001) * 0.001)
+    pre = None
+    if pre_kPa is not None:
+        n = 50
+        pre = {"time_s": -np.arange(n)[::-1] / fs,
+               "shear_stress_kPa": pre_kPa + rng.normal(0, 0.08, n) + ar1(rng, n, 0.98, 0.12)}
+    return Recording(t, d - d[0], np.full(t.size, 10.0), rate, source=f"V{rate:g}", pre_motion=pre)
+
+
+@pytest.mark.parametrize("ramp_s", [0.05, 0.2])
+def test_a_known_actuator_ramp_is_recovered(ramp_s):
+    rng = np.random.default_rng(1)
+    recs = [recording(rng, r, ramp_s) for r in (25.0, 60.0, 125.0, 125.0)]
+    res = check_actuator_ramp(recs)
+    assert res["found"]
+    p = res["parameters"]["ramp_time_s"]
+    assert p["ci95"][0] < ramp_s * 1.15 and p["ci95"][1] > ramp_s * 0.85
+    assert p["value"] == pytest.approx(ramp_s, rel=0.2)
+    ev = res["evidence"]
+    assert ev["delta_aic_eff"] < -10 and ev["held_out_rmse_after"] < ev["held_out_rmse_before"]
+
+
+def test_a_straight_d_of_t_has_no_ramp():
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        recs = [recording(rng, r) for r in (5.0, 25.0, 125.0, 125.0)]
+        assert not check_actuator_ramp(recs)["found"]
+
+
+def test_single_ramp_fit_by_hand():
+    rng = np.random.default_rng(4)
+    f = fit_ramp(recording(rng, 125.0, 0.1))
+    assert f["ramp_time_s"] == pytest.approx(0.1, rel=0.15)
+    assert f["rss_ramp"] < 0.2 * f["rss_linear"]
+
+
+def test_a_known_load_offset_before_motion_is_recovered():
+    rng = np.random.default_rng(2)
+    recs = [recording(rng, r, pre_kPa=0.6) for r in (5.0, 25.0, 25.0, 125.0, 125.0)]
+    res = check_load_offset(recs)
+    assert res["found"]
+    lo, hi = res["parameters"]["offset_kPa"]["ci95"]
+    assert lo < 0.6 < hi
+    assert res["evidence"]["held_out_rmse_after"] < res["evidence"]["held_out_rmse_before"]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_zero_load_before_motion_gives_no_offset(seed):
+    rng = np.random.default_rng(seed)
+    recs = [recording(rng, r, pre_kPa=0.0) for r in (5.0, 25.0, 25.0, 125.0, 125.0)]
+    assert not check_load_offset(recs)["found"]
+
+
+def test_no_samples_before_motion_means_no_check():
+    rng = np.random.default_rng(0)
+    assert check_load_offset([recording(rng, 25.0)]) is None
