@@ -299,6 +299,7 @@ def integrate(material: Material, params: Parameters, interlayer: Interlayer,
 
     shape = (n_curves, n_seg)
     tau = np.zeros(shape)
+    tau_prev = tau
     za = np.full(shape, float(options.za0))
     zd = np.full(shape, 1.0 - float(options.za0))
     za_prev = za.copy()
@@ -342,7 +343,9 @@ def integrate(material: Material, params: Parameters, interlayer: Interlayer,
             za_mid = np.clip(1.5 * za - 0.5 * za_prev, 0.0, 1.0)
             kd, ke, kc = rates(za_mid, params.k_min_per_s, kmax_n, options.kc_ratio)
             if k_f:
-                kd = kd + k_f * np.maximum(tau / tau_c2 - 1.0, 0.0)
+                # tau extrapolated to the step midpoint, like Z^a, keeps the scheme 2nd order
+                tau_mid = 1.5 * tau - 0.5 * tau_prev
+                kd = kd + k_f * np.maximum(tau_mid / tau_c2 - 1.0, 0.0)
                 kc = options.kc_ratio * kd
             step = (dt if immediate else np.where(on, dt, 0.0)) + carry
             za_prev = za
@@ -363,6 +366,7 @@ def integrate(material: Material, params: Parameters, interlayer: Interlayer,
                     theta = np.clip((tau_c2 - tau) / np.where(tau_new > tau, tau_new - tau, 1.0), 0.0, 1.0)
                     carry = np.where(newly, (1.0 - theta) * dt, 0.0)
                     on |= newly
+            tau_prev = tau
             tau = tau_new
             zs = zs_new
             stress_out[:, n + 1] = tau @ w
