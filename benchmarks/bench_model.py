@@ -131,7 +131,7 @@ def main(argv=None) -> int:
     ap.add_argument("--naive-segments", type=int, default=50,
                     help="segments of the naive reference's timed subset (extrapolated linearly)")
     ap.add_argument("--adaptive", type=int, action="append", default=None, metavar="N",
-                    help="adaptive compressions to time (repeatable; default 48)")
+                    help="adaptive compressions to time (repeatable; default 48 and 64)")
     args = ap.parse_args(argv)
 
     card = plyfit.load_card(args.card)
@@ -175,7 +175,7 @@ def main(argv=None) -> int:
     print("  variant          segments   time [ms]          peak err vs full   vs 4x finer full   "
           "max curve dev vs full")
     variants = {}
-    plan = [(f"adaptive {n}", n, "adaptive") for n in (args.adaptive or [48])]
+    plan = [(f"adaptive {n}", n, "adaptive") for n in (args.adaptive or [48, 64])]
     plan += [("area 10", 10, "area"), ("area 50", 50, "area")]
     for label, n, method in plan:
         il = full.compressed(n, method)
