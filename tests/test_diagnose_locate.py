@@ -131,3 +131,20 @@ def test_block_bootstrap_keeps_the_points_of_h():
     assert b.n_segments == il.n_segments
     assert set(np.round(b.h_um, 9)) <= set(np.round(il.h_um, 9))
     assert not np.array_equal(b.h_um, il.h_um)
+
+
+def test_one_odd_specimen_at_a_single_rate_is_not_a_model_misfit():
+    rng = np.random.default_rng(11)
+    recs, grids, pred = _series(rng, rates=(5.0, 25.0, 125.0))
+    # one more rate with a single specimen whose late phase is far off
+    d = np.linspace(0.0, 5.0, 400)
+    model = peaked(d, tau_p=1.6 * 40, tau_inf=40)
+    meas = model + np.where(d >= 4.25, 8.0, 0.0) + rng.normal(0, 0.1, d.size)
+    recs.append(Recording(d / (40 / 60), d, meas, 40.0, source="V40_1"))
+    g = build_grid(recs[-1], 160)
+    grids.append(g)
+    pred.append(g.average(model))
+    mp = Locator(recs, grids).map(pred)
+    cell = mp.cell(40.0, "late")
+    assert abs(cell.z) > mp.z_critical          # far off on its own ...
+    assert not cell.significant                  # ... but one specimen is no evidence

@@ -46,7 +46,11 @@ Significance of a cell (rate group g, phase c) -- decided here, see also the REA
 * A cell is significant when |z| exceeds the Bonferroni-corrected two-sided 5 % normal
   quantile over all cells and rows of the map and the mean residual is at least 2 % of the
   cell's level (practical relevance); a row likewise. The cells of a significant row that
-  lean the same way (|z| >= 1) are flagged with it.
+  lean the same way (|z| >= 1) are flagged with it. A cell resting on a single recording
+  (40 and 60 mm/min in the usual plan) is flagged on its own only when its phase row leans
+  the same way with |z_row| >= 2: one specimen can be an outlier (in the calibration runs a
+  single 40 mm/min start-up was 25 % stiffer than its neighbours), and an effect of the
+  catalogue shows at more than one rate.
 
 Calibration (``python tests/blind/run_blind.py``): on clean synthetic series (specimen
 h(x) realisations, scatter of G and k_min, tester noise) the largest |z| stays well below
@@ -72,6 +76,7 @@ DEFAULT_CV = 0.03
 RELEVANT_FRACTION = 0.02
 FAMILY_ALPHA = 0.05
 ROW_MEMBER_Z = 1.0
+ROW_SUPPORT_Z = 2.0
 
 
 def _running(x: np.ndarray, k: int, how: str) -> np.ndarray:
@@ -344,6 +349,11 @@ class Locator:
         for rate, ph, M, z, L, n, k, se, _, _ in raw:
             sig = bool(abs(z) > zc and abs(M) >= RELEVANT_FRACTION * L)
             row = next((r_ for r_ in rows if r_["phase"] == ph), None)
+            if sig and n == 1:
+                # One specimen can be an outlier (specimen scatter is heavy-tailed: a few very
+                # thin gaps stiffen a whole start-up); on its own it is no evidence of a model
+                # misfit. It needs its phase row leaning the same way at the other rates.
+                sig = bool(row is not None and np.sign(row["z"]) == np.sign(z) and abs(row["z"]) >= ROW_SUPPORT_Z)
             via_row = bool(row is not None and row["significant"] and np.sign(z) == np.sign(row["z"])
                            and abs(z) >= ROW_MEMBER_Z and abs(M) >= RELEVANT_FRACTION * L)
             cells.append(Cell(rate, ph, M, z, sig or via_row, L, n, k, se))

@@ -70,19 +70,29 @@ def _state_from_result(res, effects: Sequence[str]) -> dict:
             "warnings": list(res.warnings)}
 
 
-def _where(cells, fixed_keys=None) -> str:
-    """'At 5 and 25 mm/min in the start-up phase, at 125 mm/min in the peak phase (...)'."""
+def _where(cells, fixed_keys=None, all_rates=None) -> str:
+    """'At every rate in the steady and late phases; at 125 mm/min in the peak phase (...)'."""
     cells = [c for c in cells if fixed_keys is None or (c.rate_mm_min, c.phase) in fixed_keys]
     if not cells:
         return "Across the recordings"
-    by_phase: dict[str, list] = {}
+    by_phase: dict[str, tuple] = {}
     for c in cells:
-        by_phase.setdefault(c.phase, []).append(c)
+        by_phase[c.phase] = tuple(sorted(set(by_phase.get(c.phase, ())) | {c.rate_mm_min}))
+    groups: dict[tuple, list[str]] = {}
+    for ph, rates in by_phase.items():
+        groups.setdefault(rates, []).append(ph)
+
+    def join(xs):
+        xs = list(xs)
+        return xs[0] if len(xs) == 1 else ", ".join(xs[:-1]) + " and " + xs[-1]
+
     parts = []
-    for ph, cs in by_phase.items():
-        rates = sorted({c.rate_mm_min for c in cs})
-        r = ", ".join(f"{x:g}" for x in rates[:-1]) + (" and " if len(rates) > 1 else "") + f"{rates[-1]:g}"
-        parts.append(f"{r} mm/min in the {ph} phase")
+    for rates, phs in groups.items():
+        if all_rates is not None and len(rates) == len(all_rates) and len(rates) > 1:
+            r = "every rate"
+        else:
+            r = join([f"{x:g}" for x in rates]) + " mm/min"
+        parts.append(f"{r} in the {join(phs)} phase{'s' if len(phs) > 1 else ''}")
     lo = min(c.mean_residual_kPa for c in cells)
     hi = max(c.mean_residual_kPa for c in cells)
     if hi < 0:
@@ -220,6 +230,13 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
             t = lap("candidate_refits", t)
             ass = [select.assess(current, f, s.effect, locator, flagged) for s, f in zip(top, fits)]
             cheap_ok = [a for a in ass if a.passes_cheap()]
+            if cheap_ok and len(locator.groups) < 3:
+                for a in cheap_ok:
+                    a.reasons.append("fewer than 3 rates: held-out rates cannot be tested, so the effect "
+                                     "cannot be accepted")
+                warnings.append("fewer than 3 rates: no effect can pass the held-out-rate test; "
+                                "candidates are listed under selection only")
+                cheap_ok = []
             if cheap_ok:
                 jobs = [(a.fit["effects"], a.fit["values"], tuple(fixed)) for a in cheap_ok]
                 if loro_cur is None:
@@ -243,7 +260,9 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
             vals = best.fit["values"]
             findings_model.append({
                 "effect": best.effect,
-                "explanation": eff.explain(vals, _where(cur_map.significant, fixed or None)),
+                "explanation": eff.explain(vals, _where(cur_map.significant, fixed or None,
+                                                        locator.rates_mm_min if hasattr(locator, "rates_mm_min")
+                                                        else [locator.group_rate(g) for g in locator.groups])),
                 "parameters": _params_block(vals, best.fit["ci95"], eff.parameter_names),
                 "rmse_kPa_before": _r(current["rmse_kPa"]), "rmse_kPa_after": _r(best.fit["rmse_kPa"]),
                 "evidence": {"delta_aic_eff": _r(best.delta_aic_eff),
@@ -265,6 +284,7 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
                                                 for n in others])
         tick("identifiability", len(others), len(others))
         not_ident = [e for e in (select.absorption_entry(s, locator, yard, current) for s in sims) if e]
+        not_ident.sort(key=lambda e: -(e.get("absorbed_fraction") or 0.0))
         t = lap("identifiability", t)
     finally:
         runner.close()
@@ -436,8 +456,14 @@ def summary_text(doc: dict) -> str:
     for u in doc.get("unexplained", [])[:5]:
         lines.append(f"  unexplained: {u['rate_mm_min']:g} mm/min {u['phase']}: "
                      f"{u['mean_residual_kPa']:+.3g} kPa (z = {u['z']:.1f})")
-    for e in doc["not_identifiable"]:
-        sh = ", ".join(f"{k} {v:+.0f} %" for k, v in e["parameter_shift_pct"].items())
-        lines.append(f"not identifiable: {e['effect']} would be absorbed by {', '.join(e['absorbed_by'])} "
-                     f"(at {', '.join(f'{k}={v:g}' for k, v in e['plausible_size'].items())}: {sh})")
+    ni = doc["not_identifiable"]
+    if ni:
+        lines.append("not identifiable from these recordings (at a plausible size a refit would take "
+                     "them up; fitted parameters would move by):")
+    for e in ni[:6]:
+        sh = ", ".join(f"{k} {v:+.0f} %" for k, v in e["parameter_shift_pct"].items() if k in e["absorbed_by"])
+        size = ", ".join(f"{k}={v:g}" for k, v in e["plausible_size"].items())
+        lines.append(f"  {e['effect']} ({size}): {sh}")
+    if len(ni) > 6:
+        lines.append(f"  ... and {len(ni) - 6} more in diagnosis.json")
     return "\n".join(lines) + "\n"

@@ -36,10 +36,11 @@ IDENTIFIABLE = tuple(n for n in NAMES if n not in CONFOUNDED)
 CLEAN_SEEDS = (301, 302, 303, 304, 305)
 
 
-def plan() -> list[tuple[str, str | None, int]]:
-    sets = [(name, name, 200 + k) for k, name in enumerate(NAMES)]
-    sets += [(f"clean-{s}", None, s) for s in CLEAN_SEEDS]
-    sets.append(("bump", "bump", 401))
+def plan(offset: int = 0) -> list[tuple[str, str | None, int]]:
+    """(label, hidden effect or None, seed); ``offset`` shifts every seed (a fresh realisation)."""
+    sets = [(name, name, 200 + k + offset) for k, name in enumerate(NAMES)]
+    sets += [(f"clean-{s + offset}", None, s + offset) for s in CLEAN_SEEDS]
+    sets.append(("bump", "bump", 401 + offset))
     return sets
 
 
@@ -103,11 +104,13 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="sets diagnosed at the same time")
     ap.add_argument("--only", default=None, help="comma-separated labels (e.g. slack,clean-301,bump)")
     ap.add_argument("--json", default=None, help="write the per-set results here")
+    ap.add_argument("--seed-offset", type=int, default=0, help="shift all seeds (another realisation "
+                    "of every set; the suite itself uses 0)")
     a = ap.parse_args(argv)
-    sets = plan()
+    sets = plan(a.seed_offset)
     if a.only:
         keep = set(a.only.split(","))
-        sets = [s for s in sets if s[0] in keep]
+        sets = [s for s in sets if s[0] in keep or s[0].split("-")[0] in keep]
     t0 = time.perf_counter()
     if a.jobs > 1:
         with ProcessPoolExecutor(max_workers=a.jobs) as pool:
