@@ -127,3 +127,16 @@ def test_a_large_slack_is_not_absorbed(peek_card):
     mp = loc.map(state["model_kPa"])
     res = select._absorb_task([], state["values"], "slack")
     assert select.absorption_entry(res, loc, {"cv": mp.cv, "realisation": None}, state) is None
+
+
+def test_effect_share_says_where_an_effect_acts(peek_card):
+    base = _with_truth(peek_card, "slack", {"slack_mm": 0.06})
+    state = _fit(["slack"], {"slack_mm": 0.05})
+    loc = Locator(base.recordings, base.grids)
+    mp = loc.map(state["model_kPa"])
+    yard = {"cv": mp.cv, "realisation": None}
+    rates = mp.rates_mm_min
+    startup = [(r, "start-up") for r in rates]
+    late = [(r, "late") for r in rates]
+    assert select.effect_share(state, "slack", loc, startup + [(r, "peak") for r in rates], yard) > 0.8
+    assert select.effect_share(state, "slack", loc, late, yard) < 0.1

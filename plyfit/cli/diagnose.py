@@ -75,7 +75,9 @@ def diagnose_cmd(
     effect only on evidence (effective-sample-size AIC, held-out rates, its interval, the
     flagged cells' misfit) and says which effects a refit would silently absorb.
 
-        plyfit diagnose configs/c_peek.yaml sample_data/c_peek_concealed/*.csv --out diag
+    \b
+        plyfit diagnose configs/c_peek.yaml \\
+            sample_data/c_peek_concealed/*.csv --out diag --workers 2
     """
     from ..diagnose.effects import NAMES
     from ..diagnose.plots import plot_diagnosis

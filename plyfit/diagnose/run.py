@@ -228,7 +228,7 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
                                                  for s in top])
             tick(f"candidate refits {step + 1}", len(top), len(top))
             t = lap("candidate_refits", t)
-            ass = [select.assess(current, f, s.effect, locator, flagged) for s, f in zip(top, fits)]
+            ass = [select.assess(current, f, s.effect, locator, flagged, yard) for s, f in zip(top, fits)]
             cheap_ok = [a for a in ass if a.passes_cheap()]
             if cheap_ok and len(locator.groups) < 3:
                 for a in cheap_ok:
@@ -261,8 +261,7 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
             findings_model.append({
                 "effect": best.effect,
                 "explanation": eff.explain(vals, _where(cur_map.significant, fixed or None,
-                                                        locator.rates_mm_min if hasattr(locator, "rates_mm_min")
-                                                        else [locator.group_rate(g) for g in locator.groups])),
+                                                        cur_map.rates_mm_min)),
                 "parameters": _params_block(vals, best.fit["ci95"], eff.parameter_names),
                 "rmse_kPa_before": _r(current["rmse_kPa"]), "rmse_kPa_after": _r(best.fit["rmse_kPa"]),
                 "evidence": {"delta_aic_eff": _r(best.delta_aic_eff),
@@ -395,6 +394,7 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
                      "segments": segments, "grid_points": grid_points,
                      "thresholds": {"delta_aic_eff_max": select.DELTA_AIC_MAX,
                                     "flagged_reduction_min": select.FLAGGED_REDUCTION,
+                                    "effect_share_min": select.SHARE_MIN,
                                     "screen_flagged_reduction_min": select.SCREEN_FLAGGED_MIN}},
         "warnings": warnings,
         "seconds": _r(time.perf_counter() - t0, 4),

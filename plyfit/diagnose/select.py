@@ -26,7 +26,11 @@ Steps (greedy forward selection, at most ``max_effects`` effects):
      one effect parameter excludes its no-effect value, and no effect parameter ran to the
      edge of its plausible range;
    * the RMS mean residual of the cells flagged in the current model falls by at least
-     :data:`FLAGGED_REDUCTION` (a practically relevant improvement, not noise shaving);
+     :data:`FLAGGED_REDUCTION` (a practically relevant improvement, not noise shaving), and
+     the effect acts there: at least :data:`SHARE_MIN` of its own cell-level change (the
+     model with minus without it, same base parameters, in z units) lies in the flagged cells
+     (:func:`effect_share`) -- an effect that acts elsewhere and is compensated there by the
+     refitted parameters is not credited with a misfit it removes by accident;
    * leave-one-rate-out: refitted without each rate in turn, the candidate predicts the
      left-out rates better than the current model: the geometric mean over rates of the
      held-out RMSE falls (i.e. the mean log-ratio after/before is negative).
@@ -45,19 +49,19 @@ Steps (greedy forward selection, at most ``max_effects`` effects):
 from __future__ import annotations
 
 import math
-import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
-from ..fit_predictor import BasePredictor, ParameterSpec
-from .effects import EFFECTS, Effect, get_effect
+from ..fit_predictor import BasePredictor
+from .effects import EFFECTS, get_effect
 from .predictor import EffectModel
 
 DELTA_AIC_MAX = -4.0
-FLAGGED_REDUCTION = 0.5
+FLAGGED_REDUCTION = 0.6
+SHARE_MIN = 0.1
 SCREEN_FLAGGED_MIN = 0.2
 MAX_REFITS = 4
 LORO_NFEV = 15
@@ -342,6 +346,7 @@ class Assessment:
     held_out_before: float | None = None
     held_out_after: float | None = None
     loro: dict | None = None
+    share: float | None = None
     accepted: bool = False
     reasons: list = field(default_factory=list)
 
@@ -359,6 +364,7 @@ class Assessment:
                 "flagged_cells_rms_kPa_before": _r(self.flagged_before_kPa),
                 "flagged_cells_rms_kPa_after": _r(self.flagged_after_kPa),
                 "held_out_rmse_before": _r(self.held_out_before), "held_out_rmse_after": _r(self.held_out_after),
+                "effect_share_in_flagged_cells": _r(self.share, 4),
                 "rmse_kPa_after": _r(self.fit.get("rmse_kPa")),
                 "parameters": {p: _r(self.fit["values"][p]) for p in get_effect(self.effect).parameter_names},
                 "rejected_because": list(self.reasons)}
@@ -371,7 +377,31 @@ def _r(x, nd=6):
     return float(f"{x:.{nd}g}") if math.isfinite(x) else None
 
 
-def assess(current: dict, cand: dict, effect: str, locator, flagged_keys) -> Assessment:
+def effect_share(cand: dict, effect: str, locator, flagged_keys, yardstick: dict | None) -> float:
+    """Where the fitted effect itself acts: the share of its cell-level change (in z units on the
+    fixed yardstick) that falls in the flagged cells.
+
+    The change is the candidate model minus the same model with this effect's parameters at
+    "no effect" (same base parameters). An effect that mainly acts elsewhere -- and is
+    compensated there by the refitted parameters -- only removes the flagged misfit by
+    accident, whatever the numbers say.
+    """
+    eff = get_effect(effect)
+    model = build_model(cand["effects"], cand["values"])
+    off = dict(cand["values"])
+    off.update(eff.null_values())
+    y_on, y_off = model(cand["values"]), model(off)
+    mp = locator.map(_as_model(locator, y_on, y_off), **(yardstick or {}))
+    z2 = {(c.rate_mm_min, c.phase): c.z * c.z for c in mp.cells}
+    total = sum(z2.values())
+    keys = {(float(r), p) for r, p in flagged_keys}
+    inside = sum(v for (r, p), v in z2.items() if any(abs(r - fr) <= 1e-9 * max(1.0, r) and p == fp
+                                                     for fr, fp in keys))
+    return inside / total if total > 0 else 0.0
+
+
+def assess(current: dict, cand: dict, effect: str, locator, flagged_keys,
+           yardstick: dict | None = None) -> Assessment:
     """The cheap acceptance criteria of a refitted candidate (module docstring, 3)."""
     eff = get_effect(effect)
     k = len([p for p in eff.parameter_names if p in cand["free"]])
@@ -385,6 +415,7 @@ def assess(current: dict, cand: dict, effect: str, locator, flagged_keys) -> Ass
     before = _cell_rms(locator, current["model_kPa"], flagged_keys)
     after = _cell_rms(locator, cand["model_kPa"], flagged_keys)
     a = Assessment(effect, cand, daic, excl, before, after)
+    a.share = effect_share(cand, effect, locator, flagged_keys, yardstick) if yardstick is not None else None
     if not cand["converged"]:
         a.reasons.append("the refit did not converge")
     if daic > DELTA_AIC_MAX:
@@ -396,6 +427,9 @@ def assess(current: dict, cand: dict, effect: str, locator, flagged_keys) -> Ass
     if at_edge:
         a.reasons.append(f"{', '.join(at_edge)} ran to the edge of its plausible range "
                          "(the effect is being used to mimic something else)")
+    if a.share is not None and a.share < SHARE_MIN:
+        a.reasons.append(f"only {100 * a.share:.0f} % of the effect's own change falls in the flagged cells "
+                         f"(< {100 * SHARE_MIN:.0f} %): it acts elsewhere and removes the misfit by accident")
     if a.flagged_reduction < FLAGGED_REDUCTION:
         a.reasons.append(f"the flagged cells' misfit falls by only {100 * a.flagged_reduction:.0f} % "
                          f"(< {100 * FLAGGED_REDUCTION:.0f} %)")

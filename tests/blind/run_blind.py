@@ -61,6 +61,11 @@ def run_set(label: str, effect: str | None, seed: int, workers: int = 1) -> dict
             "baseline_rmse_kPa": doc["baseline"]["rmse_kPa"], "final_rmse_kPa": doc["final"]["rmse_kPa"],
             "significant_before": sum(c["significant"] for c in doc["mismatch"]),
             "significant_after": sum(c["significant"] for c in doc["final"]["mismatch"]),
+            "assessments": [{k: a[k] for k in ("effect", "accepted", "delta_aic_eff",
+                                               "flagged_cells_rms_kPa_before", "flagged_cells_rms_kPa_after",
+                                               "effect_share_in_flagged_cells", "held_out_rmse_before",
+                                               "held_out_rmse_after", "rejected_because")}
+                            for st in doc["selection"] for a in st["assessments"]],
             "seconds": time.perf_counter() - t0}
 
 
