@@ -242,7 +242,7 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
                 if loro_cur is None:
                     jobs.append((current["effects"], current["values"], tuple(fixed)))
                 tick(f"held-out rates {step + 1}", 0, len(jobs))
-                loros = runner.map(select._loro_task, jobs)
+                loros = select.loro_many(runner, jobs)
                 tick(f"held-out rates {step + 1}", len(jobs), len(jobs))
                 if loro_cur is None:
                     loro_cur = loros.pop()

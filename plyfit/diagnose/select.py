@@ -49,6 +49,7 @@ Steps (greedy forward selection, at most ``max_effects`` effects):
 from __future__ import annotations
 
 import math
+import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -131,33 +132,55 @@ def _fit_task(effect_names, start_values, seed, fixed=()):
             "warnings": list(res.warnings)}
 
 
-def _loro_task(effect_names, values, fixed=()):
-    """Leave-one-rate-out of a fitted model: per rate group, refit on the others and predict it."""
+def _loro_rate_task(effect_names, values, fixed, k):
+    """Leave out rate group ``k``: refit the model on the other rates, predict the left-out one."""
     from ..fit_grid import rate_groups
     from ..fit_problem import FitProblem
     model = build_model(effect_names, values)
     free = _free_of(effect_names, fixed)
     active = list(range(len(model.recordings)))
-    problem = FitProblem(model, active, free)
-    x_hat = problem.x_of(values)
-    rows = []
-    for g in rate_groups(model.recordings, active):
-        rest = [i for i in active if i not in g]
-        sub = problem.subproblem(free, active=rest)
-        sol = sub.solve(x_hat, max_nfev=LORO_NFEV, tol=1e-6)
-        held = model.predict_many([sub.values_of(sol.x)], g)[0]
-        if held is None:
-            err = float("nan")
-        else:
-            e = np.concatenate([model.grids[i].measured_kPa - held[i] for i in g])
-            err = float(np.sqrt(np.mean(e * e)))
-        rows.append({"rate_mm_min": float(np.mean([model.recordings[i].rate_mm_min for i in g])),
-                     "rmse_kPa": err})
+    g = rate_groups(model.recordings, active)[k]
+    rest = [i for i in active if i not in g]
+    problem = FitProblem(model, rest, free)
+    sol = problem.solve(problem.x_of(values), max_nfev=LORO_NFEV, tol=1e-6)
+    held = model.predict_many([problem.values_of(sol.x)], g)[0]
+    if held is None:
+        err = float("nan")
+    else:
+        e = np.concatenate([model.grids[i].measured_kPa - held[i] for i in g])
+        err = float(np.sqrt(np.mean(e * e)))
+    return {"rate_mm_min": float(np.mean([model.recordings[i].rate_mm_min for i in g])), "rmse_kPa": err}
+
+
+def loro_summary(rows) -> dict:
+    """Held-out summary: the geometric mean over rates of the left-out rate's RMSE -- one badly
+    extrapolated rate (the rate law beyond the fitted range) must not outweigh a clear gain at
+    the others, nor hide a loss."""
     errs = np.array([r["rmse_kPa"] for r in rows], float)
-    ok = np.all(np.isfinite(errs)) and np.all(errs > 0)
-    # The summary is the geometric mean over rates: one badly extrapolated rate (the rate law
-    # beyond the fitted range) must not outweigh a clear gain at the others, nor hide a loss.
-    return {"per_rate": rows, "rmse_kPa": float(np.exp(np.mean(np.log(errs)))) if ok else float("inf")}
+    ok = errs.size and np.all(np.isfinite(errs)) and np.all(errs > 0)
+    return {"per_rate": list(rows), "rmse_kPa": float(np.exp(np.mean(np.log(errs)))) if ok else float("inf")}
+
+
+def loro_many(runner, models: Sequence[tuple]) -> list[dict]:
+    """Leave-one-rate-out of several fitted models ``(effect_names, values, fixed)``, every
+    (model, rate) refit a task of its own (so that they spread over the workers)."""
+    from ..fit_grid import rate_groups
+    n_groups = len(rate_groups(_base().recordings))
+    jobs = [(m[0], m[1], m[2], k) for m in models for k in range(n_groups)]
+    rows = runner.map(_loro_rate_task, jobs)
+    return [loro_summary(rows[j * n_groups:(j + 1) * n_groups]) for j in range(len(models))]
+
+
+def _loro_task(effect_names, values, fixed=()):
+    """Leave-one-rate-out of one fitted model, in this process."""
+    from ..fit_grid import rate_groups
+    n = len(rate_groups(_base().recordings))
+    return loro_summary([_loro_rate_task(effect_names, values, fixed, k) for k in range(n)])
+
+
+def _warm(_=None):
+    """Nothing: makes a pool worker import the modules and build its context ahead of use."""
+    return os.getpid()
 
 
 def _absorb_task(final_names, values, effect_name, fixed=()):
@@ -201,6 +224,10 @@ class Runner:
             self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context(method),
                                             initializer=_init_context,
                                             initargs=(card, recordings, segments, grid_points, free))
+            # start the workers now: they import and build their context while this process
+            # fits the baseline
+            for _ in range(self.workers):
+                self.pool.submit(_warm)
 
     def map(self, fn, argsets: Sequence[tuple]) -> list:
         if self.pool is None or len(argsets) <= 1:
