@@ -26,6 +26,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import UsageError
+from ..fit_outputs import _clean  # one JSON cleaner for fit.json and diagnosis.json
 from ..fit_predictor import base_specs, resolve_names
 from . import datachecks, select
 from .effects import EFFECTS, NAMES, get_effect
@@ -409,23 +410,6 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
 def _rows(mp) -> list[dict]:
     return [{"phase": r["phase"], "sum_residual_kPa": _r(r["sum_residual_kPa"], 5), "z": _r(r["z"], 4),
              "n_rates": r["n_rates"], "significant": bool(r["significant"])} for r in mp.info.get("rows", [])]
-
-
-def _clean(obj):
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if isinstance(obj, (np.bool_, bool)):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        f = float(obj)
-        return f if math.isfinite(f) else None
-    return obj
 
 
 def summary_text(doc: dict) -> str:
