@@ -39,6 +39,14 @@ class EffectModel(ModelPredictor):
         self._sample_d = [np.asarray(r.displacement_mm, float) for r in self.recordings]
         self.tau_y_kPa = self.card.material.tau_y_Pa * 1e-3
 
+    #: Evaluate every call at the coarse time step (:data:`plyfit.fit.predictor.COARSE`): set
+    #: while the identifiability refits run (:func:`plyfit.diagnose.refit.absorb_many`).
+    force_coarse: bool = False
+
+    def predict_many(self, values_list, active=None, *, common_steps=False, coarse=False):
+        return super().predict_many(values_list, active, common_steps=common_steps,
+                                    coarse=coarse or self.force_coarse)
+
     @property
     def effect_names(self) -> list[str]:
         return [e.name for e in self.effects]

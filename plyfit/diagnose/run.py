@@ -74,20 +74,6 @@ def _r(x, nd=6):
     return float(f"{x:.{nd}g}") if math.isfinite(x) else None
 
 
-def _state_from_result(res, effects: Sequence[str]) -> dict:
-    pr = res.problem
-    return {"effects": list(effects), "values": dict(res.values), "free": list(res.free),
-            "cost": float(res.cost), "n": int(res.n_points), "n_eff": float(res.n_eff),
-            "tau": float(res.tau), "rmse_kPa": float(res.rmse_kPa),
-            "weighted_rmse_kPa": float(res.weighted_rmse_kPa), "converged": bool(res.converged),
-            "ci95": {k: (list(v) if v is not None else None) for k, v in res.ci95.items()},
-            "stderr": dict(res.stderr), "at_bound": dict(res.at_bound), "jacobian": res.jacobian,
-            "residuals": np.asarray(res.weighted_residuals), "w": np.asarray(pr.w),
-            "owner": np.asarray(pr.owner), "x": np.asarray(res.x),
-            "model_kPa": [None if m is None else np.asarray(m) for m in res.model_kPa],
-            "warnings": list(res.warnings)}
-
-
 def _where(cells, fixed_keys=None, all_rates=None) -> str:
     """'At every rate in the steady and late phases; at 125 mm/min in the peak phase (...)'."""
     cells = [c for c in cells if fixed_keys is None or (c.rate_mm_min, c.phase) in fixed_keys]
@@ -271,14 +257,11 @@ def _start(card, recordings, *, max_effects, workers, seed, effects, free, segme
 
 
 def _fit_baseline(run: _Run) -> dict:
-    """Stage 1: the paper's model fitted with a multi-start (the reference for everything else)."""
-    from ..fit import fit
-
+    """Stage 1: the paper's model fitted with a multi-start (the reference for everything else;
+    ``n_starts`` Latin-hypercube points, the best three refined, :mod:`plyfit.diagnose.refit`)."""
     run.tick("baseline fit", 0, 1)
-    res0 = fit(select.build_model([], {}), free=run.free, seed=run.seed, n_starts=run.n_starts,
-               uncertainty=True, profiles=False, leave_one_rate_out=False)
-    state0 = _state_from_result(res0, [])
-    run.warnings += [f"baseline fit: {w}" for w in res0.warnings]
+    state0 = select._fit_task([], {}, run.seed, (), run.n_starts, 3)
+    run.warnings += [f"baseline fit: {w}" for w in state0["warnings"]]
     run.tick("baseline fit", 1, 1)
     run.lap("baseline_fit")
     return state0
@@ -514,8 +497,15 @@ def _identifiability(run: _Run, loc: _Located, sel: _Selected) -> list[dict]:
     others = [n for n in (run.effects or NAMES) if n not in current["effects"]
               and EFFECTS[n].not_applicable(run.card, run.base.recordings) is None]
     run.tick("identifiability", 0, len(others))
-    sims = run.runner.map(select._absorb_task, [(current["effects"], current["values"], n, tuple(sel.fixed))
-                                                for n in others])
+    # tasks of as many effects as one stacked model call holds (their refits in lockstep,
+    # select._absorb_chunk); the chunks do not depend on --workers, so neither do the results
+    from ..fit.batch import MAX_STACK
+    n_free = len(select._free_of(current["effects"], sel.fixed))
+    size = max(1, MAX_STACK // (n_free + 1))
+    chunks = [others[k:k + size] for k in range(0, len(others), size)]
+    sims = [x for part in run.runner.map(select._absorb_chunk, [(current["effects"], current["values"], c,
+                                                                  tuple(sel.fixed)) for c in chunks])
+            for x in part]
     run.tick("identifiability", len(others), len(others))
     not_ident = [e for e in (select.absorption_entry(s, loc.locator, loc.yard, current) for s in sims) if e]
     not_ident.sort(key=lambda e: -(e.get("absorbed_fraction") or 0.0))

@@ -17,8 +17,8 @@ Steps (greedy forward selection, at most ``max_effects`` effects):
    :data:`MAX_REFITS`, best first. (The score statistic is reported but not used as a
    filter: with a few effective points per curve it is too blunt to rank effects that act
    on one phase.)
-2. **Refit** (:func:`plyfit.fit.engine.fit`, started from the current values and the screening's
-   linear estimate of the effect parameters; in parallel with ``workers``).
+2. **Refit** (:func:`plyfit.diagnose.refit.fit_state`: a multi-start around the current values
+   and the screening's linear estimate of the effect parameters; in parallel with ``workers``).
 3. **Acceptance** -- all of:
    * delta AIC with the effective sample size of the candidate's residuals,
      ``n_eff ln(S1/S0) + 2 k``, at most :data:`DELTA_AIC_MAX`;
@@ -63,8 +63,6 @@ FLAGGED_REDUCTION = 0.6
 SHARE_MIN = 0.1
 SCREEN_FLAGGED_MIN = 0.2
 MAX_REFITS = 4
-LORO_NFEV = 15
-ABSORB_NFEV = 20
 ABSORB_MIN_KPA = 0.5
 ABSORBED_FRACTION = 0.5
 SHIFT_PCT = 5.0
@@ -109,48 +107,23 @@ def _free_of(effect_names, fixed=()) -> list[str]:
     return free
 
 
-def _fit_task(effect_names, start_values, seed, fixed=(), n_starts=0):
-    """Refit the model with ``effect_names`` from ``start_values``; with ``n_starts`` > 0 the fit
-    engine's multi-start (Latin-hypercube points around the start, screened coarsely, the
-    best refined) guards a candidate against losing by a local minimum."""
-    from ..fit import fit
+def _fit_task(effect_names, start_values, seed, fixed=(), n_starts=0, n_refine=2):
+    """Refit the model with ``effect_names`` from ``start_values``; with ``n_starts`` > 0 a
+    multi-start (Latin-hypercube points around the start, screened coarsely, the best
+    ``n_refine`` refined, :func:`plyfit.diagnose.refit.multistart`) guards a candidate against
+    losing by a local minimum."""
+    from .refit import fit_state
     model = build_model(effect_names, start_values)
-    free = _free_of(effect_names, fixed)
-    res = fit(model, free=free, seed=seed, n_starts=n_starts, n_refine=2 if n_starts else 3,
-              uncertainty=True, profiles=False, leave_one_rate_out=False)
-    pr = res.problem
-    return {"effects": list(effect_names), "fixed": list(fixed), "values": dict(res.values),
-            "free": list(res.free),
-            "cost": float(res.cost), "n": int(res.n_points), "n_eff": float(res.n_eff),
-            "tau": float(res.tau), "rmse_kPa": float(res.rmse_kPa),
-            "weighted_rmse_kPa": float(res.weighted_rmse_kPa), "converged": bool(res.converged),
-            "ci95": {k: (list(v) if v is not None else None) for k, v in res.ci95.items()},
-            "stderr": dict(res.stderr), "at_bound": dict(res.at_bound),
-            "jacobian": res.jacobian, "residuals": np.asarray(res.weighted_residuals),
-            "w": np.asarray(pr.w), "owner": np.asarray(pr.owner), "x": np.asarray(res.x),
-            "model_kPa": [None if m is None else np.asarray(m) for m in res.model_kPa],
-            "seconds": float(res.seconds), "n_evaluations": int(res.n_evaluations),
-            "warnings": list(res.warnings)}
+    return fit_state(model, _free_of(effect_names, fixed), effect_names, seed=seed, n_starts=n_starts,
+                     n_refine=n_refine, fixed=fixed)
 
 
-def _loro_rate_task(effect_names, values, fixed, k):
-    """Leave out rate group ``k``: refit the model on the other rates, predict the left-out one."""
-    from ..fit.grid import rate_groups
-    from ..fit.problem import FitProblem
+def _loro_task(effect_names, values, fixed=()):
+    """Leave-one-rate-out of one fitted model (all its rate refits in lockstep,
+    :func:`plyfit.diagnose.refit.loro`), summarised by :func:`loro_summary`."""
+    from .refit import loro
     model = build_model(effect_names, values)
-    free = _free_of(effect_names, fixed)
-    active = list(range(len(model.recordings)))
-    g = rate_groups(model.recordings, active)[k]
-    rest = [i for i in active if i not in g]
-    problem = FitProblem(model, rest, free)
-    sol = problem.solve(problem.x_of(values), max_nfev=LORO_NFEV, tol=1e-6)
-    held = model.predict_many([problem.values_of(sol.x)], g)[0]
-    if held is None:
-        err = float("nan")
-    else:
-        e = np.concatenate([model.grids[i].measured_kPa - held[i] for i in g])
-        err = float(np.sqrt(np.mean(e * e)))
-    return {"rate_mm_min": float(np.mean([model.recordings[i].rate_mm_min for i in g])), "rmse_kPa": err}
+    return loro_summary(loro(model, _free_of(effect_names, fixed), values))
 
 
 def loro_summary(rows) -> dict:
@@ -163,46 +136,29 @@ def loro_summary(rows) -> dict:
 
 
 def loro_many(runner, models: Sequence[tuple]) -> list[dict]:
-    """Leave-one-rate-out of several fitted models ``(effect_names, values, fixed)``, every
-    (model, rate) refit a task of its own (so that they spread over the workers)."""
-    from ..fit.grid import rate_groups
-    n_groups = len(rate_groups(_base().recordings))
-    jobs = [(m[0], m[1], m[2], k) for m in models for k in range(n_groups)]
-    rows = runner.map(_loro_rate_task, jobs)
-    return [loro_summary(rows[j * n_groups:(j + 1) * n_groups]) for j in range(len(models))]
+    """Leave-one-rate-out of several fitted models ``(effect_names, values, fixed)``, one task
+    per model (its rate refits in lockstep), spread over the workers."""
+    return runner.map(_loro_task, [tuple(m) for m in models])
 
 
-def _loro_task(effect_names, values, fixed=()):
-    """Leave-one-rate-out of one fitted model, in this process."""
-    from ..fit.grid import rate_groups
-    n = len(rate_groups(_base().recordings))
-    return loro_summary([_loro_rate_task(effect_names, values, fixed, k) for k in range(n)])
+def _absorb_chunk(final_names, values, effect_names, fixed=()):
+    """Simulate each of ``effect_names`` at its plausible size on the final model and refit the
+    final model without it (all refits in lockstep, :func:`plyfit.diagnose.refit.absorb_many`)."""
+    from .refit import absorb_many
+    model = build_model(final_names, values)
+    sims, truths = [], []
+    for name in effect_names:
+        truth = dict(values)
+        truth.update(get_effect(name).plausible_values())
+        sims.append(build_model(list(final_names) + [name], truth))
+        truths.append(truth)
+    return absorb_many(model, sims, truths, _free_of(final_names, fixed), values, list(effect_names))
 
 
 def _absorb_task(final_names, values, effect_name, fixed=()):
-    """Simulate ``effect_name`` at its plausible size on the final model, refit without it."""
-    import copy
-    from ..fit.problem import FitProblem
-    eff = get_effect(effect_name)
-    truth = dict(values)
-    truth.update(eff.plausible_values())
-    sim_model = build_model(list(final_names) + [effect_name], truth)
-    y_sim = sim_model(truth)
-    y_final = build_model(final_names, values)(values)
-    base = copy.copy(_base())
-    base.grids = [copy.copy(g) for g in base.grids]
-    for g, y in zip(base.grids, y_sim):
-        g.measured_kPa = np.asarray(y, float)
-        g.measured_median_kPa = np.asarray(y, float)
-    model = build_model(final_names, values, base=base)
-    free = _free_of(final_names, fixed)
-    problem = FitProblem(model, list(range(len(model.recordings))), free)
-    sol = problem.solve(problem.x_of(values), max_nfev=ABSORB_NFEV, tol=1e-6)
-    refit = problem.values_of(sol.x)
-    y_refit = model(refit)
-    return {"effect": effect_name, "refit": {k: float(refit[k]) for k in free},
-            "y_sim": [np.asarray(y) for y in y_sim], "y_final": [np.asarray(y) for y in y_final],
-            "y_refit": [np.asarray(y) for y in y_refit]}
+    """One effect of :func:`_absorb_chunk`."""
+    got = _absorb_chunk(final_names, values, [effect_name], fixed)
+    return got[0] if got else None
 
 
 # --- running tasks ---------------------------------------------------------------------------
