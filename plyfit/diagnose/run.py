@@ -14,7 +14,9 @@ Verdict (decided here):
   explain part of the misfit).
 * ``ambiguous`` -- no structured misfit is left, but rival explanations fit about equally
   (:func:`_rivals`: delta AIC within :data:`AMBIGUITY_DAIC`, held-out RMSE within
-  :data:`AMBIGUITY_HELD_OUT`; or a load-cell offset without samples at rest, the same as
+  :data:`AMBIGUITY_HELD_OUT`; across kinds, a model of two effects that does not beat a
+  single effect significant on its own by :data:`PARSIMONY_DAIC`, or whose effects largely
+  cancel, :func:`_parsimony`; or a load-cell offset without samples at rest, the same as
   another tau_y). ``ambiguous`` lists the candidates best first (at most three, each
   ``{"effects", "evidence", "rmse_kPa"}``), ``separating_test`` says in words which
   measurement would decide, ``findings`` holds the best candidate's effects.
@@ -51,6 +53,20 @@ MAX_PAIR_CANDIDATES = 3
 AMBIGUITY_DAIC = 6.0
 #: ... and with a held-out RMSE at most this much (relative) above the best's.
 AMBIGUITY_HELD_OUT = 0.10
+#: Parsimony across kinds: a model with more effects must beat a simpler candidate that is
+#: significant on its own by this much delta AIC (effective sample size, its extra
+#: parameters counted), else the two are rivals (:func:`_parsimony`).
+PARSIMONY_DAIC = 6.0
+#: Continuation after an effect is accepted and no cell stays significant: the cells whose
+#: residual still leans by at least this many standard errors are what a second effect
+#: must explain (:func:`_select`).
+CONTINUE_Z = 1.0
+#: Effects of a combination that largely cancel each other (the cell-level change of all of
+#: them together below this share of the sum of their separate changes,
+#: :func:`plyfit.diagnose.select.cancellation`) are no confident finding when a single
+#: effect is significant on its own: ambiguous. Orthogonal changes give 0.71, full
+#: cancellation 0.
+CANCEL_RATIO = 0.5
 
 
 @dataclass
@@ -183,6 +199,12 @@ class _Selected:
     adequacy: dict = field(default_factory=dict)
     adequacy_baseline: dict = field(default_factory=dict)
     ambiguous: list = field(default_factory=list)
+    flagged0: list = field(default_factory=list)
+    singles: list = field(default_factory=list)
+    loro_data: dict | None = None
+    loro_current: dict | None = None
+    data_map: object = None
+    parsimony: dict = field(default_factory=dict)
 
 
 def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int = 1, seed: int = 0,
@@ -226,6 +248,7 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
                     unexplained, card_path=card_path, command=command, t0=t0)
     doc["ambiguous"] = _clean(ambiguous)
     doc["separating_test"] = separating
+    doc["parsimony"] = _clean(sel.parsimony) or None
     doc["adequacy"] = _clean({"baseline": _public(sel.adequacy_baseline), "final": _public(adq),
                               "noise": adequacy.noise_report(loc.locator)})
     return Diagnosis(document=doc, baseline=state0, final=sel.current, final_result=final_res,
@@ -328,14 +351,31 @@ def _select(run: _Run, state0: dict, loc: _Located) -> _Selected:
                     fixed=fixed, steps=[], findings_model=[])
     sel.flagged, sel.adequacy = _flagged(loc, current["model_kPa"], cur_map)
     sel.adequacy_baseline = sel.adequacy
+    sel.flagged0 = list(sel.flagged)
+    sel.data_map = cur_map
     loro_cur = None
     step = 0
-    while len(sel.current["effects"]) - len(data_in_model) < run.max_effects and sel.flagged:
+    while _n_found(sel) < run.max_effects and sel.flagged:
         added, loro_cur = _selection_step(run, loc, sel, step, loro_cur)
         step += 1
         if not added:
             break
+    if 1 <= _n_found(sel) < run.max_effects and not sel.flagged:
+        # The refit with the first effect may have absorbed a second one into G, k_min, a, m
+        # down to below the map's threshold; it is still named when, added to the model, it
+        # is significant on its own (interval excludes "no effect", delta AIC, held-out rates)
+        # and removes most of the misfit of the cells that still lean (|z| >= CONTINUE_Z).
+        lean = [c for c in sel.cur_map.cells if abs(c.z) >= CONTINUE_Z]
+        if lean:
+            sel.flagged = [(c.rate_mm_min, c.phase) for c in lean]
+            _selection_step(run, loc, sel, step, loro_cur, continuation=lean)
+    _parsimony(run, loc, sel)
     return sel
+
+
+def _n_found(sel: _Selected) -> int:
+    """Effects in the current model found by model comparison (not measured in the data)."""
+    return len(sel.current["effects"]) - len(sel.data_in_model)
 
 
 def _refit_candidates(run: _Run, current: dict, jobs: list, fixed, label: str) -> list[dict]:
@@ -381,13 +421,15 @@ def _few_rates(run: _Run, loc: _Located, cheap_ok: list) -> list:
     return cheap_ok
 
 
-def _selection_step(run: _Run, loc: _Located, sel: _Selected, step: int, loro_cur):
+def _selection_step(run: _Run, loc: _Located, sel: _Selected, step: int, loro_cur, continuation=None):
     """One step of forward selection: screen, refit the promising candidates (multi-start),
     check the cheap acceptance criteria, then held-out rates; the best accepted candidate
     joins the model (:mod:`plyfit.diagnose.select`). When no single effect is accepted, pairs
     of the promising candidates are refitted and assessed together (:func:`_try_pairs`).
     Candidates that explain the data about as well as the best are kept as rivals
-    (:func:`_rivals`). Returns (whether effects were added, the current LORO)."""
+    (:func:`_rivals`). ``continuation`` (cells of the current map that still lean) marks the
+    step after the last significant cell was explained: no pairs, and those cells are the
+    flagged ones. Returns (whether effects were added, the current LORO)."""
     locator, yard = loc.locator, loc.yard
     current, cur_map = sel.current, sel.cur_map
     flagged = sel.flagged
@@ -397,7 +439,9 @@ def _selection_step(run: _Run, loc: _Located, sel: _Selected, step: int, loro_cu
     top = select.promising(scr)
     run.tick(f"screening {step + 1}", 1, 1)
     run.lap("screening")
-    record = {"step": step + 1, "flagged_cells": [c.as_dict() for c in cur_map.significant],
+    record = {"step": step + 1, "flagged_cells": [c.as_dict() for c in (continuation or cur_map.significant)],
+              **({"continuation": f"no significant cell left; cells whose residual still leans by >= "
+                                  f"{CONTINUE_Z:g} standard errors"} if continuation else {}),
               "flagged_by_omnibus": [{"rate_mm_min": r, "phase": p} for r, p in flagged
                                      if (r, p) not in set(cur_map.keys())],
               "screening": [s.as_dict() for s in scr], "refitted": [s.effect for s in top],
@@ -411,12 +455,16 @@ def _selection_step(run: _Run, loc: _Located, sel: _Selected, step: int, loro_cu
     ass = [select.assess(current, f, s.effect, locator, flagged, yard) for s, f in zip(top, fits)]
     cheap_ok = _few_rates(run, loc, [a for a in ass if a.passes_cheap()])
     loro_cur = _held_out(run, current, cheap_ok, fixed, loro_cur, f"held-out rates {step + 1}")
+    if step == 0:
+        sel.singles = list(ass)
     accepted = [a for a in ass if a.accepted]
-    room = run.max_effects - (len(current["effects"]) - len(sel.data_in_model))
-    if not accepted and room >= 2 and len(top) >= 2:
-        pairs = _try_pairs(run, loc, sel, top, loro_cur, step)
+    room = run.max_effects - _n_found(sel)
+    if not accepted and room >= 2 and len(top) >= 2 and not continuation:
+        pairs, loro_cur = _try_pairs(run, loc, sel, top, loro_cur, step)
         ass += pairs
         accepted = [a for a in pairs if a.accepted]
+    if step == 0:
+        sel.loro_data = loro_cur
     record["assessments"] = [a.as_dict() for a in ass]
     if not accepted:
         return False, loro_cur
@@ -426,8 +474,9 @@ def _selection_step(run: _Run, loc: _Located, sel: _Selected, step: int, loro_cu
         sel.ambiguous.append({"step": step + 1, "best": best, "rivals": rivals, "current": current})
     new_map = locator.map(best.fit["model_kPa"], **yard)
     for name in best.effects:
-        sel.findings_model.append(_model_finding(best, current, cur_map, new_map, name))
+        sel.findings_model.append(_model_finding(best, current, cur_map, new_map, name, cells=continuation))
     sel.current, sel.cur_map = best.fit, new_map
+    sel.loro_current = best.loro
     sel.flagged, sel.adequacy = _flagged(loc, best.fit["model_kPa"], new_map)
     return True, best.loro
 
@@ -439,15 +488,15 @@ def _try_pairs(run: _Run, loc: _Located, sel: _Selected, top: list, loro_cur, st
     import itertools
     pairs = [(a, b) for a, b in itertools.combinations(top[:MAX_PAIR_CANDIDATES], 2)]
     if not pairs:
-        return []
+        return [], loro_cur
     current = sel.current
     fits = _refit_candidates(run, current, [([a.effect, b.effect], {**a.estimate, **b.estimate}) for a, b in pairs],
                              sel.fixed, f"pair refits {step + 1}")
     ass = [select.assess(current, f, [a.effect, b.effect], loc.locator, sel.flagged, loc.yard)
            for (a, b), f in zip(pairs, fits)]
     cheap_ok = _few_rates(run, loc, [x for x in ass if x.passes_cheap()])
-    _held_out(run, current, cheap_ok, sel.fixed, loro_cur, f"held-out rates, pairs {step + 1}")
-    return ass
+    loro_cur = _held_out(run, current, cheap_ok, sel.fixed, loro_cur, f"held-out rates, pairs {step + 1}")
+    return ass, loro_cur
 
 
 def _rivals(best, accepted: list) -> list:
@@ -465,17 +514,130 @@ def _rivals(best, accepted: list) -> list:
     return out[:2]
 
 
-def _model_finding(best, current: dict, cur_map, new_map, name: str | None = None) -> dict:
+def _k_effects(state: dict) -> int:
+    """Number of fitted effect parameters of a model state."""
+    return len([p for n in state["effects"] for p in get_effect(n).parameter_names if p in state["free"]])
+
+
+def _parsimony(run: _Run, loc: _Located, sel: _Selected) -> None:
+    """Parsimony across kinds: a model of two or more effects found by model comparison (a
+    pair, or an effect added to another) must beat every simpler explanation that is
+    significant on its own by :data:`PARSIMONY_DAIC`.
+
+    Also when the effects of the model largely cancel each other (:data:`CANCEL_RATIO`), every
+    other single effect significant on its own is a rival whatever the margin.
+
+    The simpler explanations are the single effects refitted in the first step whose refit
+    converged, whose parameter interval excludes "no effect" and whose delta AIC against the
+    data-informed model is at most ``DELTA_AIC_MAX`` (accepted or not: a single effect may fail
+    the flagged-cell rule and still fit about as well as a pair). The criterion is delta AIC on
+    the effective sample size of the larger model, its extra parameters counted:
+    d = n_eff(M) ln(S_M / S_C) + 2 (k_M - k_C). With d > -PARSIMONY_DAIC for some single C:
+
+    * C one of the final model's own effects: the extra effect is not needed -- when C alone
+      leaves no significant cell and passes the adequacy test, C replaces the model;
+    * otherwise the verdict becomes ``ambiguous`` with both candidates; the simpler one comes
+      first (and becomes the model the findings and the final fit are about) when d >= 0 --
+      the larger model does not fit better at all -- and C alone is adequate, else the
+      larger model comes first.
+    """
+    found = [e for e in sel.current["effects"] if e not in sel.data_in_model]
+    if len(found) < 2 or not sel.singles:
+        return
+    M = sel.current
+    rivals = [(d, a) for d, a in _all_singles(sel, M) if d > -PARSIMONY_DAIC]
+    cancel = select.cancellation(M, found, loc.locator)
+    if not rivals and cancel < CANCEL_RATIO:
+        # effects that largely cancel each other: the data see their difference, which a single
+        # effect that is significant on its own may explain as well (AIC margin or not)
+        rivals = [(d, a) for d, a in _all_singles(sel, M) if a.effect not in found]
+    if not rivals:
+        return
+    d, a = max(rivals, key=lambda t: t[0])          # the simpler model that M beats least
+    mapC = loc.locator.map(a.fit["model_kPa"], **loc.yard)
+    adqC = adequacy.assess(loc.locator, a.fit["model_kPa"], mapC)
+    adequate = not mapC.significant and adqC["adequate"]
+    subset = a.effect in found
+    sel.parsimony = {"model": found, "simpler": a.effect, "delta_aic_eff_vs_simpler": _r(d),
+                     "margin": PARSIMONY_DAIC, "cancellation_ratio": _r(cancel, 4),
+                     "cancellation_ratio_min": CANCEL_RATIO, "simpler_adequate": bool(adequate)}
+    if subset and not adequate:
+        sel.parsimony["decision"] = f"kept: {a.effect} alone leaves structured misfit"
+        return
+    if subset or (d >= 0 and adequate):
+        sel.parsimony["decision"] = f"{a.effect} alone" + ("" if subset else ", with the larger model as a rival")
+        aM = _whole_model_assessment(run, loc, sel, found)
+        sel.current, sel.cur_map, sel.adequacy = a.fit, mapC, adqC
+        sel.flagged = list(mapC.keys())
+        sel.findings_model = [_model_finding(a, sel.data_state, sel.data_map, mapC, a.effect)]
+        sel.ambiguous = [] if subset else [{"step": "parsimony", "best": a, "rivals": [aM], "current": sel.data_state}]
+        if a.held_out_after is None:
+            _complete_held_out(run, sel, a)
+        for f in sel.findings_model:
+            f["evidence"]["held_out_rmse_before"] = _r(a.held_out_before)
+            f["evidence"]["held_out_rmse_after"] = _r(a.held_out_after)
+        return
+    sel.parsimony["decision"] = "ambiguous: the larger model first"
+    aM = _whole_model_assessment(run, loc, sel, found)
+    if a.held_out_after is None:
+        _complete_held_out(run, sel, a)
+    sel.ambiguous = [{"step": "parsimony", "best": aM, "rivals": [a], "current": sel.data_state}]
+
+
+def _all_singles(sel: _Selected, M: dict) -> list:
+    """(d, assessment) of every first-step single effect significant on its own (refit
+    converged, interval excludes "no effect", delta AIC <= DELTA_AIC_MAX); d = delta AIC of
+    the model ``M`` against it (n_eff of M, M's extra parameters counted)."""
+    out = []
+    for a in sel.singles:
+        C = a.fit
+        if not (C["converged"] and a.ci_excludes_null and a.delta_aic_eff <= select.DELTA_AIC_MAX):
+            continue
+        d = M["n_eff"] * math.log(max(M["cost"], 1e-300) / max(C["cost"], 1e-300)) + 2.0 * (_k_effects(M) - _k_effects(C))
+        out.append((d, a))
+    return out
+
+
+def _data_loro(run: _Run, sel: _Selected) -> dict:
+    if sel.loro_data is None:
+        st = sel.data_state
+        sel.loro_data = select.loro_many(run.runner, [(st["effects"], st["values"], tuple(sel.fixed))])[0]
+    return sel.loro_data
+
+
+def _complete_held_out(run: _Run, sel: _Selected, a) -> None:
+    """Held-out rates of a candidate that was not tested on them (it failed a cheaper rule)."""
+    lo = select.loro_many(run.runner, [(a.fit["effects"], a.fit["values"], tuple(sel.fixed))])[0]
+    a.held_out_before, a.held_out_after, a.loro = _data_loro(run, sel)["rmse_kPa"], lo["rmse_kPa"], lo
+
+
+def _whole_model_assessment(run: _Run, loc: _Located, sel: _Selected, found: list):
+    """The current model as one candidate against the data-informed model (its evidence as a
+    whole: delta AIC with all its effect parameters, flagged cells of the first map, held-out)."""
+    aM = select.assess(sel.data_state, sel.current, found, loc.locator, sel.flagged0, loc.yard)
+    lo = sel.loro_current or select.loro_many(run.runner, [(sel.current["effects"], sel.current["values"],
+                                                            tuple(sel.fixed))])[0]
+    aM.held_out_before, aM.held_out_after, aM.loro = _data_loro(run, sel)["rmse_kPa"], lo["rmse_kPa"], lo
+    return aM
+
+
+def _model_finding(best, current: dict, cur_map, new_map, name: str | None = None, cells=None) -> dict:
     """The finding of an effect accepted by model comparison (``findings`` entry); for a pair,
-    one finding per effect with the pair's evidence."""
-    explained = {(c.rate_mm_min, c.phase) for c in cur_map.significant} - set(new_map.keys())
+    one finding per effect with the pair's evidence. ``cells``: the cells it had to explain
+    (default the significant cells of ``cur_map``; in a continuation step the leaning ones,
+    explained when their |z| falls below :data:`CONTINUE_Z`)."""
+    if cells:
+        explained = {(c.rate_mm_min, c.phase) for c in cells
+                     if (lambda n: n is None or abs(n.z) < CONTINUE_Z)(new_map.cell(c.rate_mm_min, c.phase))}
+    else:
+        cells = cur_map.significant
+        explained = {(c.rate_mm_min, c.phase) for c in cells} - set(new_map.keys())
     name = name or best.effect
     eff = get_effect(name)
     vals = best.fit["values"]
     return {
         "effect": name,
-        "explanation": eff.explain(vals, _where(cur_map.significant, explained or None,
-                                                cur_map.rates_mm_min)),
+        "explanation": eff.explain(vals, _where(cells, explained or None, cur_map.rates_mm_min)),
         "parameters": _params_block(vals, best.fit["ci95"], eff.parameter_names),
         "rmse_kPa_before": _r(current["rmse_kPa"]), "rmse_kPa_after": _r(best.fit["rmse_kPa"]),
         "evidence": {"delta_aic_eff": _r(best.delta_aic_eff),

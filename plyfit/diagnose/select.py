@@ -35,7 +35,10 @@ Steps (greedy forward selection, at most ``max_effects`` effects):
      left-out rates better than the current model: the geometric mean over rates of the
      held-out RMSE falls (i.e. the mean log-ratio after/before is negative).
    Of the accepted candidates the one that predicts the held-out rates best joins the model
-   (:func:`best_of`); repeat while cells remain flagged.
+   (:func:`best_of`); repeat while cells remain flagged. When none is left after the first
+   effect, one continuation step takes the cells that still lean (|z| >= 1) as the flagged
+   ones (``plyfit.diagnose.run._select``); the model is then checked for parsimony across
+   kinds (``run._parsimony``, :func:`cancellation`).
 4. **Identifiability** (:func:`absorption`): each catalogue effect not in the final model is
    simulated at its plausible size on top of the final model (noise-free, on the
    recordings' own grids and histories), and the final model *without* it is refitted to
@@ -390,6 +393,37 @@ def effect_share(cand: dict, effect: str, locator, flagged_keys, yardstick: dict
     inside = sum(v for (r, p), v in z2.items() if any(abs(r - fr) <= 1e-9 * max(1.0, r) and p == fp
                                                      for fr, fp in keys))
     return inside / total if total > 0 else 0.0
+
+
+def cancellation(cand: dict, effects: Sequence[str], locator) -> float:
+    """How much the effects of a combination cancel: RMS over the map's cells of the change
+    of all of them together (the model minus the same model with every one at "no effect")
+    over the sum of the RMS changes of each alone (only it at "no effect"). 1 for changes
+    in the same direction, ~0.71 for changes in different cells, near 0 when two large
+    effects mostly undo each other (e.g. a growing tau_y against a shrinking contact area)."""
+    names = list(effects)
+    if len(names) < 2:
+        return 1.0
+    model = build_model(cand["effects"], cand["values"])
+    on = cand["values"]
+    offs = []
+    for n in names:
+        v = dict(on)
+        v.update(get_effect(n).null_values())
+        offs.append(v)
+    all_off = dict(on)
+    for n in names:
+        all_off.update(get_effect(n).null_values())
+    ys = model.predict_many([on, all_off] + offs)
+    if any(y is None for y in ys):
+        return 1.0
+
+    def rms(y_a, y_b):
+        mp = locator.map(_as_model(locator, y_a, y_b))
+        return _rms_cells(mp)
+    together = rms(ys[0], ys[1])
+    alone = sum(rms(ys[0], y) for y in ys[2:])
+    return together / alone if alone > 0 else 1.0
 
 
 def assess(current: dict, cand: dict, effect, locator, flagged_keys,

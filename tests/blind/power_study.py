@@ -70,11 +70,13 @@ def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     return (max(0.0, c - h), min(1.0, c + h))
 
 
-def run(out: Path, workers: int, limit: int | None) -> None:
+def run(out: Path, workers: int, limit: int | None, tag: str | None = None, only: str | None = None) -> None:
     done = set()
     if out.exists():
         done = {json.loads(line)["label"] for line in out.read_text().splitlines() if line.strip()}
     jobs = [("clean", None, s) for s in clean_specs()] + effect_specs()
+    if only:
+        jobs = [j for j in jobs if j[0] in only.split(",")]
     n = 0
     for eff, u, spec in jobs:
         if spec.label() in done:
@@ -82,6 +84,8 @@ def run(out: Path, workers: int, limit: int | None) -> None:
         r = diagnose_spec(spec, workers=workers)
         r["ok"], r["rule"] = verdict_ok(r)
         r["effect"], r["relative_size"] = eff, u
+        if tag:
+            r["code"] = tag
         with out.open("a") as fh:
             fh.write(json.dumps(r) + "\n")
         print(f"{spec.label():60s} {'ok' if r['ok'] else 'NO'} {r['verdict']:12s} {r['findings']} "
@@ -155,11 +159,13 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--limit", type=int, default=None, help="stop after this many new diagnoses")
     ap.add_argument("--summarise", default=None, help="print the tables of a results file and exit")
+    ap.add_argument("--only", default=None, help="comma-separated: 'clean' and/or effect names (default all)")
+    ap.add_argument("--tag", default=None, help="recorded in every line (e.g. the commit of the code)")
     a = ap.parse_args(argv)
     if a.summarise:
         print(summarise(Path(a.summarise)))
         return 0
-    run(Path(a.out), a.workers, a.limit)
+    run(Path(a.out), a.workers, a.limit, a.tag, a.only)
     print(summarise(Path(a.out)))
     return 0
 

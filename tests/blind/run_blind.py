@@ -2,6 +2,7 @@
 
     python tests/blind/run_blind.py                  # the 13 mixed cases, --workers 2 each
     python tests/blind/run_blind.py --only clean-ar1,stick_slip --json out.json
+    python tests/blind/run_blind.py --seed-offset 50     # a fresh realisation of the same cases
 
 The mixed cases (``MIXED``): two clean series (one per noise family), nine single effects at
 sizes where they matter, one pair (slack with contact-area loss) and one oscillating misfit
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -61,9 +63,12 @@ def diagnose_spec(spec: SeriesSpec, workers: int = 2, **kw) -> dict:
     with tempfile.TemporaryDirectory() as d:
         paths = write_series(Path(d), make_series(spec))
         recs = load_recordings([str(p) for p in paths], card=card)
+    load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     doc = diagnose(card, recs, seed=0, workers=workers, final_profiles=False, **kw).document
-    return summarise(doc, spec, time.perf_counter() - t0)
+    out = summarise(doc, spec, time.perf_counter() - t0)
+    out["load_average"] = [round(load0, 2), round(os.getloadavg()[0], 2)]   # 1-min, before/after
+    return out
 
 
 def summarise(doc: dict, spec: SeriesSpec, seconds: float) -> dict:
@@ -73,6 +78,7 @@ def summarise(doc: dict, spec: SeriesSpec, seconds: float) -> dict:
             "findings": [f["effect"] for f in doc["findings"]],
             "finding_parameters": [{k: v.get("value") for k, v in f["parameters"].items()} for f in doc["findings"]],
             "ambiguous": [c["effects"] for c in doc.get("ambiguous") or []],
+            "parsimony": doc.get("parsimony"),
             "separating_test": doc.get("separating_test"),
             "unexplained": (doc.get("unexplained") or [{}])[0].get("kind") if doc.get("unexplained") else None,
             "not_identifiable": [e["effect"] for e in doc["not_identifiable"]],
@@ -107,16 +113,19 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=None, help="comma-separated labels")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None, help="write the per-series results here")
+    ap.add_argument("--seed-offset", type=int, default=0,
+                    help="add this to every case's seed: a fresh realisation of the same cases")
     a = ap.parse_args(argv)
     cases = [c for c in MIXED if not a.only or c[0] in a.only.split(",")]
     results = []
     for label, kw in cases:
-        r = diagnose_spec(SeriesSpec(**kw), workers=a.workers)
+        r = diagnose_spec(SeriesSpec(**{**kw, "seed": kw["seed"] + a.seed_offset}), workers=a.workers)
         ok, rule = verdict_ok(r)
         r["ok"], r["case"] = ok, label
         results.append(r)
         print(f"{label:26s} {'ok ' if ok else 'NO '} verdict {r['verdict']:12s} findings {r['findings']} "
-              f"ambiguous {r['ambiguous']} not_identifiable {r['not_identifiable'][:3]} ({r['seconds']:.0f} s)",
+              f"ambiguous {r['ambiguous']} not_identifiable {r['not_identifiable'][:3]} ({r['seconds']:.0f} s, "
+              f"load {r['load_average'][0]:.1f}-{r['load_average'][1]:.1f})",
               flush=True)
         if a.json:
             Path(a.json).write_text(json.dumps(results, indent=1) + "\n")

@@ -1,8 +1,11 @@
-"""The blind check in CI (slow, a few minutes with two workers): a small fixed subset of the
-mixed cases of run_blind.py, made by the independent generator (tests/blind/generator.py,
+"""The blind check in CI (slow, ~3 minutes with two workers on 2 cores): a small fixed subset
+of the mixed cases of run_blind.py, made by the independent generator (tests/blind/generator.py,
 which imports nothing from plyfit) -- a clean series with the quantised AR(2) noise and no
-samples before motion must give no finding, a hidden slack must be named, and an
-oscillation outside the catalogue must come back `unexplained` and periodic.
+samples before motion must give no finding, a hidden slack must be named, an oscillation
+outside the catalogue must come back `unexplained` and periodic, slack with contact-area loss
+must name both (the second is found after the refit with the first absorbed part of it), and
+squeeze flow must be named, alone or among the `ambiguous` candidates (two effects that
+cancel each other mimic it).
 
 The full study (power curves, false alarms): ``python tests/blind/power_study.py``.
 """
@@ -18,7 +21,7 @@ sys.path.insert(0, str(ROOT))
 from tests.blind.run_blind import MIXED, diagnose_spec, verdict_ok  # noqa: E402
 from tests.blind.generator import SeriesSpec  # noqa: E402
 
-SUBSET = ("clean-ar2-lmpaek", "slack", "stick_slip")
+SUBSET = ("clean-ar2-lmpaek", "slack", "stick_slip", "slack+contact_area_loss", "squeeze_flow")
 
 
 @pytest.mark.slow
