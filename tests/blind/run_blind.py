@@ -64,9 +64,11 @@ def diagnose_spec(spec: SeriesSpec, workers: int = 2, **kw) -> dict:
         paths = write_series(Path(d), make_series(spec))
         recs = load_recordings([str(p) for p in paths], card=card)
     load0 = os.getloadavg()[0]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     doc = diagnose(card, recs, seed=0, workers=workers, final_profiles=False, **kw).document
     out = summarise(doc, spec, time.perf_counter() - t0)
+    # CPU seconds of this process: the whole cost with --workers 1, robust to other load
+    out["cpu_seconds_main_process"] = round(time.process_time() - c0, 2)
     out["load_average"] = [round(load0, 2), round(os.getloadavg()[0], 2)]   # 1-min, before/after
     return out
 
@@ -125,6 +127,7 @@ def main(argv=None) -> int:
         results.append(r)
         print(f"{label:26s} {'ok ' if ok else 'NO '} verdict {r['verdict']:12s} findings {r['findings']} "
               f"ambiguous {r['ambiguous']} not_identifiable {r['not_identifiable'][:3]} ({r['seconds']:.0f} s, "
+              f"CPU {r['cpu_seconds_main_process']:.0f} s in this process, "
               f"load {r['load_average'][0]:.1f}-{r['load_average'][1]:.1f})",
               flush=True)
         if a.json:
