@@ -22,6 +22,18 @@ What it measures on the 11 SYNTHETIC sample curves (5, 25, 125 mm/min x 3, 40 an
 plyfit.physics.model.integrate (several parameter sets are stacked into one call, see
 plyfit/fit/batch.py). Timings are wall clock on a shared machine: compare figures of one run.
 
+``--coverage-blind N``: coverage of the 95 % Wald intervals of several covariance estimators
+(benchmarks/fit_estimators.py: plyfit's before and after the leverage correction, cluster-
+robust CR1-CR3) on the SAME fits of series from the INDEPENDENT generator
+(benchmarks/independent_data.py: no plyfit code; 2 % specimen scatter of G and of the stress
+level, AR(1) + white force noise; all specimens of a series share one fibre-gap h(x), which the
+fit is given, so the model is exact up to specimen scatter and noise), seeds 0..N-1, for the
+designs ``--designs`` (default ``lone``: 5, 25, 125 mm/min x 3 and 40, 60 x 1, the sample's
+plan; ``replicated``: 5, 25, 125 x 3 and 40, 60 x 2; ``lone500``: 5, 25, 125 x 3 and
+500 x 1). Fit: ``n_starts=0`` (from the card's values), no profiles, no leave-one-rate-out.
+Each fit is appended to ``--results`` (JSON lines; a rerun skips what is there) and the
+summary (hits with Wilson 95 % intervals, mean width ratios to the old estimator) is printed.
+
 ``--coverage N``: N synthetic data sets (the card's parameters, white 0.5 kPa + AR(1)
 0.5 kPa with rho = 0.98 per sample, full h(x), seeds 100..), each fitted with Wald intervals
 (``--coverage-profiles`` for profile intervals, slower); prints how often each 95 % interval
@@ -79,6 +91,103 @@ def coverage(card, n: int, profiles: bool) -> None:
         print(f"    {name:<13} {100 * hits[name] / n:5.1f} %   rms error {100 * np.sqrt(np.mean(np.square(errs[name]))):.2f} %")
 
 
+BLIND_DESIGNS = {
+    "lone": ((5.0, 3), (25.0, 3), (40.0, 1), (60.0, 1), (125.0, 3)),
+    "replicated": ((5.0, 3), (25.0, 3), (40.0, 2), (60.0, 2), (125.0, 3)),
+    "lone500": ((5.0, 3), (25.0, 3), (125.0, 3), (500.0, 1)),
+}
+#  "<design>-own": the same plan, every specimen its own h(x), the card the family's pooled h(x)
+NAMES = ("G_Pa", "k_min_per_s", "a", "m")
+
+
+def blind_fit(card, design: str, seed: int) -> dict:
+    """One series from the independent generator, fitted; every estimator's se (module docstring)."""
+    import json  # noqa: F401
+    import independent_data as ind
+    from fit_estimators import estimators
+    from plyfit.fit.uncertainty import t_quantile
+    plan_name, _, own = design.partition("-")
+    files, truth = ind.series_files(seed, BLIND_DESIGNS[plan_name], hx="own_pooled" if own else "shared", tag=7)
+    c2 = ind.card_with_interlayer(card, truth["h_um"])
+    with tempfile.TemporaryDirectory() as d:
+        recs = ind.load(ind.write(Path(d), files), c2)
+    r = fit(BasePredictor(c2, recs), n_starts=0, profiles=False, leave_one_rate_out=False)
+    prob = r.problem
+    J, rw = r.jacobian, r.weighted_residuals
+    f = prob.w * prob.measured - rw
+    est = estimators(J, rw, prob.owner, f)
+    q = t_quantile(r.n_eff, prob.p)
+    x_true = [prob.free_specs[j].to_x(truth[n]) for j, n in enumerate(prob.free)]
+    rec = {"design": design, "seed": seed, "converged": bool(r.converged), "q": q, "n_eff": r.n_eff,
+           "free": list(prob.free), "x_hat": [float(v) for v in r.x], "x_true": [float(v) for v in x_true],
+           "se_x": {k: [float(v) for v in np.sqrt(np.maximum(np.diag(c), 0))] for k, c in est.items()
+                    if not k.startswith("_")},
+           "se_x_plyfit": [float(v) for v in np.sqrt(np.maximum(np.diag(r.covariance_x), 0))],
+           "phi": [float(v) for v in est["_phi"]],
+           "rates": [float(rc.rate_mm_min) for rc in recs]}
+    return rec
+
+
+def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    if n == 0:
+        return (0.0, 1.0)
+    ph = k / n
+    den = 1 + z * z / n
+    c = (ph + z * z / (2 * n)) / den
+    h = z * np.sqrt(ph * (1 - ph) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+def blind_summary(records: list[dict], base: str = "iact") -> str:
+    lines = []
+    for design in dict.fromkeys(r["design"] for r in records):
+        rs = [r for r in records if r["design"] == design and r["converged"]]
+        if not rs:
+            continue
+        lines.append(f"\n== design {design}: {BLIND_DESIGNS.get(design.split('-')[0])}"
+                     f"{' (own h(x) per specimen)' if '-own' in design else ''}; {len(rs)} series "
+                     f"(seeds {min(r['seed'] for r in rs)}..{max(r['seed'] for r in rs)})")
+        lines.append(f"    {'estimator':<14}" + "".join(f"{n:>26}" for n in rs[0]["free"]))
+        for est in rs[0]["se_x"]:
+            row = f"    {est:<14}"
+            for j, n in enumerate(rs[0]["free"]):
+                hits = sum(abs(r["x_hat"][j] - r["x_true"][j]) <= r["q"] * r["se_x"][est][j] for r in rs)
+                lo, hi = wilson(hits, len(rs))
+                ratio = float(np.mean([r["se_x"][est][j] / r["se_x"][base][j] for r in rs]))
+                row += f"   {hits:>2}/{len(rs)} [{100 * lo:3.0f},{100 * hi:3.0f}] x{ratio:4.2f}"
+            lines.append(row)
+        z = np.array([[(r["x_hat"][j] - r["x_true"][j]) for j in range(len(r["free"]))] for r in rs])
+        lines.append("    actual s.d. of x_hat - x_true / mean se(" + base + "): " + ", ".join(
+            f"{n} {np.sqrt(np.mean(z[:, j] ** 2)) / np.mean([r['se_x'][base][j] for r in rs]):.2f}"
+            for j, n in enumerate(rs[0]["free"])))
+    lines.append("    (hits/series [Wilson 95 % interval of the coverage, %] x mean se ratio to " + base + ")")
+    return "\n".join(lines)
+
+
+def coverage_blind(card, n: int, designs: list[str], results: Path) -> None:
+    import json
+    results.parent.mkdir(parents=True, exist_ok=True)
+    done = set()
+    records = []
+    if results.exists():
+        for line in results.read_text().splitlines():
+            if line.strip():
+                rec = json.loads(line)
+                records.append(rec)
+                done.add((rec["design"], rec["seed"]))
+    t0 = time.perf_counter()
+    for design in designs:
+        for seed in range(n):
+            if (design, seed) in done:
+                continue
+            rec = blind_fit(card, design, seed)
+            records.append(rec)
+            with results.open("a") as fh:
+                fh.write(json.dumps(rec) + "\n")
+            print(f"{design} seed {seed}: {time.perf_counter() - t0:.0f} s", flush=True)
+    print(blind_summary([r for r in records if r["design"] in designs and r["seed"] < n]))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--card", default=str(ROOT / "configs" / "c_peek.yaml"))
@@ -89,6 +198,10 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-cli", action="store_true")
     ap.add_argument("--coverage", type=int, default=0, help="run the coverage experiment with N data sets")
     ap.add_argument("--coverage-profiles", action="store_true")
+    ap.add_argument("--coverage-blind", type=int, default=0,
+                    help="coverage of the covariance estimators on N series per design from the independent generator")
+    ap.add_argument("--designs", default="lone,replicated,lone500")
+    ap.add_argument("--results", default=str(ROOT / "benchmarks" / "results" / "fit_coverage_blind.jsonl"))
     args = ap.parse_args(argv)
 
     card = plyfit.load_card(args.card)
@@ -97,6 +210,9 @@ def main(argv=None) -> int:
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
     if args.coverage:
         coverage(card, args.coverage, args.coverage_profiles)
+        return 0
+    if args.coverage_blind:
+        coverage_blind(card, args.coverage_blind, args.designs.split(","), Path(args.results))
         return 0
     recs = load_recordings(files, card=card)
     rates = [r.rate_mm_min for r in recs]

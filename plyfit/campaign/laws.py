@@ -11,6 +11,15 @@ laws of :mod:`plyfit.physics.laws` make one linear model for all parameters at o
 fitted by generalised least squares (weights Sigma_c^-1: the within-condition correlations,
 e.g. a with m through Eq. 10, are used, so a constant m sharpens the slope of a).
 
+Sigma_c is the condition's *total* covariance when its fit ran an interlayer bootstrap
+(``plyfit campaign`` does, :data:`plyfit.campaign.run.INTERLAYER_BOOTSTRAP` realisations):
+the statistical part plus the covariance of the refits over other h(x) realisations
+(:func:`interlayer_covariance`). Every condition's specimens have their own h(x) and G, above
+all, absorbs it (the start-up slope is G V <1/h>), so without that part a difference between
+the specimen sets of two temperatures reads as a temperature law. The conditions' interlayer
+parts are taken as independent (another specimen set at each temperature); their effect on
+the joint fit's unknowns is :func:`propagated_interlayer_covariance`.
+
 a and m trade off through Eq. (10), k_max = k_min + a V^m: within one condition only the
 rate-law term near the middle of the tested rates is well determined, so the slopes of ln a
 and m are nearly collinear and a test could credit either with the temperature dependence.
@@ -210,12 +219,35 @@ def pressure_trend(pressures_kPa: Sequence[float], points: Sequence[Point]) -> d
 
 # --- all parameters at once: generalised least squares and backward elimination ---------------
 
-def _condition_block(res, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+def interlayer_covariance(res, names: Sequence[str]) -> np.ndarray | None:
+    """Covariance of ln p (``names``) over the interlayer-bootstrap refits of one condition's
+    fit (:mod:`plyfit.fit.bootstrap`): S_h = mean_k d_k d_k^T, d_k = ln p_k - ln p_hat (about
+    the fit, as ``ci95_total``), scaled by (q_h / q)^2 -- q_h the Student-t 97.5 % quantile with
+    n_used - 1 dof, q the fit's -- so that the diagonal of D R D + S_h gives the half-widths
+    of ``ci95_total``. None without a bootstrap (or fewer than 2 usable refits)."""
+    boot = getattr(res, "bootstrap", None)
+    if not boot or not all(n in res.free for n in names):
+        return None
+    used = [r for r in boot.get("refits", []) if r.get("used", True)
+            and all((r.get("values", {}).get(n) or 0) > 0 for n in names)]
+    if len(used) < 2:
+        return None
+    hat = np.array([math.log(res.values[n]) for n in names])
+    d = np.array([[math.log(r["values"][n]) for n in names] for r in used]) - hat
+    q = float(res.settings.get("t_quantile", Z_CRITICAL))
+    q_h = float(_stats.t.ppf(0.975, len(used) - 1))
+    return (q_h / q) ** 2 * (d.T @ d) / len(used)
+
+
+def _condition_block(res, names: Sequence[str], total: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """theta = ln p of ``names`` and its weight matrix Sigma^-1 for one per-condition fit.
 
-    Sigma = D R D: R the correlation of the fit's sandwich covariance (identity where it is
-    not available), D the standard errors of ln p from the reported 95 % intervals (so the
-    weights agree with the intervals the user sees). A parameter without information gets
+    Sigma = D R D + S_h: R the correlation of the fit's sandwich covariance (identity where it
+    is not available), D the standard errors of ln p from the reported 95 % intervals (so the
+    weights agree with the intervals the user sees), S_h the interlayer-bootstrap covariance
+    (:func:`interlayer_covariance`; with ``total`` and when the fit ran a bootstrap): each
+    condition's own specimen set has its own h(x), an uncertainty the statistical interval
+    does not hold and that differs between conditions. A parameter without information gets
     zero weight.
     """
     p = len(names)
@@ -231,15 +263,60 @@ def _condition_block(res, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]
         d = np.sqrt(np.maximum(np.diag(c), 0.0))
         if np.all(d > 0) and np.all(np.isfinite(c)):
             corr = c / np.outer(d, d)
+    S_h = interlayer_covariance(res, names) if total else None
     ok = np.isfinite(se) & (se > 0)
     W = np.zeros((p, p))
     if ok.any():
         sub = corr[np.ix_(ok, ok)] * np.outer(se[ok], se[ok])
+        if S_h is not None:
+            sub = sub + S_h[np.ix_(ok, ok)]
         try:
             W[np.ix_(ok, ok)] = np.linalg.inv(sub)
         except np.linalg.LinAlgError:
-            W[np.ix_(ok, ok)] = np.diag(1.0 / se[ok] ** 2)
+            W[np.ix_(ok, ok)] = np.diag(1.0 / np.diag(sub))
     return theta, W
+
+
+def law_design(x: float, names: Sequence[str], slopes: Sequence[int]) -> np.ndarray:
+    """A_c (p x (p + |S|)): theta_c = A_c u with u = (alpha, beta_S), x = 1/T_c - 1/T_ref."""
+    p = len(names)
+    A = np.zeros((p, p + len(slopes)))
+    A[:, :p] = np.eye(p)
+    for m, j in enumerate(slopes):
+        A[j, p + m] = x
+    return A
+
+
+def propagated_interlayer_covariance(results, temperatures_C, names: Sequence[str], kinds: dict[str, str],
+                                     reference_temperature_C: float) -> tuple[list[str], np.ndarray] | None:
+    """Covariance of the law unknowns that the conditions' h(x) uncertainty adds.
+
+    The joint fit's unknowns are, to first order, the GLS combination u = K theta of the
+    per-condition estimates (u = (ln p_ref of every parameter, beta = -E/R of the Arrhenius
+    ones); K = N^-1 A^T W with the total weights of :func:`_condition_block`). With each
+    condition's interlayer part S_h,c independent between conditions (each specimen set has
+    its own h(x)), Var_h(u) = sum_c K_c S_h,c K_c^T. Returned in the joint fit's spec names and
+    x (ln p_ref; E in J/mol = -R beta); None when no condition has a bootstrap.
+    """
+    S_hs = [interlayer_covariance(r, names) for r in results]
+    if all(S is None for S in S_hs):
+        return None
+    x0 = inverse_temperature(reference_temperature_C)
+    slopes = [j for j, n in enumerate(names) if kinds.get(n) == "arrhenius"]
+    blocks = [_condition_block(r, names) for r in results]
+    As = [law_design(inverse_temperature(t) - x0, names, slopes) for t in temperatures_C]
+    N = sum(A.T @ W @ A for A, (_, W) in zip(As, blocks))
+    Ni = np.linalg.pinv(N)
+    V = np.zeros_like(N)
+    for A, (_, W), S in zip(As, blocks, S_hs):
+        if S is None:
+            continue
+        K = Ni @ A.T @ W
+        V += K @ S @ K.T
+    from .joint import energy_name
+    spec_names = list(names) + [energy_name(names[j]) for j in slopes]
+    scale = np.array([1.0] * len(names) + [-R_GAS] * len(slopes))
+    return spec_names, V * np.outer(scale, scale)
 
 
 def gls(thetas, weights, xs, slopes: Sequence[int]) -> dict:
@@ -322,9 +399,10 @@ def pivot_transform(thetas, weights, names) -> tuple[list, list, float | None]:
 
 
 def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Sequence[str],
-                forced: dict[str, str], reference_temperature_C: float) -> tuple[dict, dict]:
-    """Laws (GLS start values) and evidence of the parameters ``names`` (module docstring)."""
-    blocks = [_condition_block(r, names) for r in results]
+                forced: dict[str, str], reference_temperature_C: float, *, total: bool = True) -> tuple[dict, dict]:
+    """Laws (GLS start values) and evidence of the parameters ``names`` (module docstring);
+    ``total`` False leaves the interlayer part out of the conditions' covariances."""
+    blocks = [_condition_block(r, names, total) for r in results]
     thetas0 = [b[0] for b in blocks]
     weights0 = [b[1] for b in blocks]
     thetas, weights, v_pivot = pivot_transform(thetas0, weights0, names)

@@ -6,15 +6,23 @@ Stages (each a function below):
    base card at the condition's temperature and pressure, with its overrides), so the
    loaders' header checks compare each recording with its own condition.
 2. :func:`fit_condition` (one job per condition) -- exactly ``plyfit fit``'s engine:
-   :func:`plyfit.fit.fit` on a :class:`~plyfit.fit.BasePredictor`.
+   :func:`plyfit.fit.fit` on a :class:`~plyfit.fit.BasePredictor`, then its interlayer
+   bootstrap (``plyfit fit --interlayer-bootstrap N``, :mod:`plyfit.fit.bootstrap`;
+   setting ``interlayer_bootstrap``, default :data:`INTERLAYER_BOOTSTRAP`, 0 to skip): each
+   condition's specimens have their own h(x), so its estimates carry an uncertainty the
+   statistical interval does not hold and that differs from condition to condition.
 3. :func:`choose_laws` -- per parameter constant or Arrhenius from the per-condition values
    and intervals (:mod:`plyfit.campaign.laws` states the criterion); kinds given in the
-   campaign file are forced. tau_c2/tau_y get a law only when asked.
+   campaign file are forced. tau_c2/tau_y get a law only when asked. The evidence uses each
+   condition's *total* covariance (statistical + interlayer bootstrap,
+   :func:`plyfit.campaign.laws.interlayer_covariance`).
 4. :func:`fit_joint` (one job for the joint fit, one per held-out condition, all independent)
    -- the joint fit of all conditions with the law parameters as unknowns
    (:class:`~plyfit.campaign.joint.JointPredictor`), its intervals from the same uncertainty
    machinery; and for every condition the joint fit without it, which predicts its curves.
-   All joint fits start from the laws of stage 3.
+   All joint fits start from the laws of stage 3. The joint fit's intervals are its profile
+   intervals widened, side by side in x, by the h(x) part of the conditions propagated to
+   the law unknowns (:func:`total_joint_intervals`).
 
 Conditions and joint/held-out fits are independent jobs: one :func:`plyfit.parallel.open_pool`
 runs them serially, in a process pool or on a dask cluster, with identical results (each job
@@ -44,10 +52,12 @@ from ..parallel import open_pool
 from ..physics.laws import TemperatureLaw
 from ..physics.model import PARAMETER_NAMES
 from .file import Campaign, Condition
-from .joint import JointPredictor
-from .laws import law_through, points_of, pressure_trend, reference_temperature, select_laws
+from .joint import JointPredictor, energy_name
+from .laws import (law_through, points_of, pressure_trend, propagated_interlayer_covariance,
+                   reference_temperature, select_laws)
 
 MIN_HELD_OUT = 3    # temperatures needed for held-out refits (two remain to fit the laws)
+INTERLAYER_BOOTSTRAP = 8   # h(x) realisations per condition (about 1 s each for 7 curves)
 Log = Callable[[str], None]
 
 
@@ -71,6 +81,10 @@ def fit_condition(job: ConditionJob) -> FitResult:
     pred = _predictor(job.card, job.recordings, s)
     res = fit(pred, free=s["free"], seed=s["seed"], n_starts=s["starts"], robust=s["robust"],
               weights=s["weights"], profiles=s["profiles"], leave_one_rate_out=s["leave_one_rate_out"])
+    n_boot = int(s.get("interlayer_bootstrap", INTERLAYER_BOOTSTRAP) or 0)
+    if n_boot >= 2 and res.converged:
+        from ..fit.bootstrap import interlayer_bootstrap
+        interlayer_bootstrap(res, pred, n_boot, seed=s["seed"])
     res.problem = None
     return res
 
@@ -167,7 +181,7 @@ def run_campaign(campaign: Campaign, *, settings: dict | None = None, workers: i
     ``workers``/``scheduler`` choose where the jobs run (:func:`plyfit.parallel.open_pool`)."""
     log = log or (lambda m: None)
     tick = progress or (lambda label, done, total: None)
-    s = {**campaign.fit, **(settings or {})}
+    s = {"interlayer_bootstrap": INTERLAYER_BOOTSTRAP, **campaign.fit, **(settings or {})}
     s["free"] = resolve_names(s["free"], base_specs(campaign.card.parameters))
     t0 = time.perf_counter()
     with open_pool(workers, scheduler=scheduler) as pool:   # workers start while the data load
@@ -252,8 +266,62 @@ def _joint_stage(pool, out: CampaignResult, tick, log: Log) -> None:
     res = pool.map(fit_joint, [(j,) for j in jobs], on_done=joint_done)
     out.seconds["joint_and_held_out"] = time.perf_counter() - t2
     out.joint = res[0]
+    total_joint_intervals(out)
     out.warnings += [f"joint fit: {w}" for w in res[0]["result"].warnings]
     out.held_out = held_out_rows(out, res[1:])
+
+
+def total_joint_intervals(out: CampaignResult) -> None:
+    """Widen the joint fit's intervals by the conditions' h(x) uncertainty (in place).
+
+    V_h = the interlayer part of the law unknowns' covariance
+    (:func:`plyfit.campaign.laws.propagated_interlayer_covariance`); each side of each
+    interval becomes sqrt(d_stat^2 + q^2 V_h,jj) in x (the law of total variance side by side,
+    as ``ci95_total`` of a fit), clipped to the bounds; ``covariance_x``, ``stderr`` and
+    ``correlation`` become the total ones. The statistical intervals and V_h are kept in
+    ``evidence[name]["interval"]``. Nothing changes without a bootstrap.
+    """
+    jr: FitResult = out.joint["result"]
+    names = [n for n in PARAMETER_NAMES if n in out.laws]
+    kinds = {n: out.laws[n].kind for n in names}
+    temps = [out.campaign.conditions[i].temperature_C for i in out.series]
+    got = propagated_interlayer_covariance([out.condition_results[i] for i in out.series], temps, names,
+                                           kinds, out.reference_temperature_C)
+    if got is None or jr.covariance_x is None:
+        return
+    spec_names, V = got
+    q = float(jr.settings.get("t_quantile", 1.96))
+    specs = {s.name: s for s in jr.specs}
+    idx = [spec_names.index(n) for n in jr.free]
+    cov = np.asarray(jr.covariance_x, float) + V[np.ix_(idx, idx)]
+    jr.covariance_x = 0.5 * (cov + cov.T)
+    se = np.sqrt(np.maximum(np.diag(jr.covariance_x), 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = jr.covariance_x / np.outer(se, se)
+    np.fill_diagonal(corr, 1.0)
+    jr.correlation = np.clip(np.nan_to_num(corr), -1.0, 1.0)
+    for j, name in enumerate(jr.free):
+        spec = specs[name]
+        k = spec_names.index(name)
+        half_h = q * math.sqrt(max(V[k, k], 0.0))
+        x_hat = float(jr.x[j])
+        stat = jr.ci95.get(name)
+        jr.stderr[name] = abs(jr.values[name]) * se[j] if spec.log else float(se[j])
+        record = {"ci95_statistical": list(stat) if stat is not None else None,
+                  "interlayer_halfwidth_x": half_h,
+                  "method": "total = statistical (joint fit) and h(x) (conditions' interlayer bootstraps "
+                            "propagated through the GLS of the laws), side by side in x"}
+        if stat is not None:
+            lo, hi = (spec.to_x(v) for v in stat)
+            lo_b, hi_b = spec.x_bounds
+            lo_t = max(x_hat - math.hypot(max(x_hat - lo, 0.0), half_h), lo_b)
+            hi_t = min(x_hat + math.hypot(max(hi - x_hat, 0.0), half_h), hi_b)
+            jr.ci95[name] = (spec.from_x(lo_t), spec.from_x(hi_t))
+            jr.ci95_method[name] = f"{jr.ci95_method.get(name, 'profile')}+interlayer"
+        owner = name if name in out.evidence else next((n for n in names if energy_name(n) == name), None)
+        if owner is not None:
+            out.evidence[owner].setdefault("interval", {})[name] = record
+    jr.ci95_total = dict(jr.ci95)
 
 
 def choose_laws(results: Sequence[FitResult], temps: Sequence[float], free: Sequence[str],

@@ -171,9 +171,9 @@ def interlayer_bootstrap(result, predictor, n: int, *, seed: int = 0, progress=N
                    "sqrt(d_stat^2 + (q_h s_h)^2), s_h the RMS deviation of the refits from the fit, "
                    "q_h the Student-t 97.5 % quantile with n_used - 1 dof"),
         "s_h_x": spread,
-        "refits": [{"converged": bool(s.success), "cost": float(s.cost), "message": s.message,
+        "refits": [{"converged": bool(s.success), "used": k in ok, "cost": float(s.cost), "message": s.message,
                     "values": {nm: float(v) for nm, v in problem.values_of(s.x).items() if nm in problem.free}}
-                   for s in sols],
+                   for k, s in enumerate(sols)],
         "seconds": time.perf_counter() - t0, "evaluations": evaluations, "integrate_calls": calls,
     }
     result.parts["interlayer_bootstrap"] = {"seconds": result.bootstrap["seconds"],
