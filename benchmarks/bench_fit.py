@@ -116,6 +116,12 @@ def blind_fit(card, design: str, seed: int) -> dict:
     J, rw = r.jacobian, r.weighted_residuals
     f = prob.w * prob.measured - rw
     est = estimators(J, rw, prob.owner, f)
+    if os.environ.get("PLYFIT_BENCH_KEEP"):   # the fit's J, r, f for estimators tried later
+        keep = Path(os.environ["PLYFIT_BENCH_KEEP"])
+        keep.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(keep / f"{design}_{seed}.npz", J=J, r=rw, f=f, owner=prob.owner, x=r.x,
+                            x_true=[prob.free_specs[j].to_x(truth[n]) for j, n in enumerate(prob.free)],
+                            n_eff=r.n_eff)
     q = t_quantile(r.n_eff, prob.p)
     x_true = [prob.free_specs[j].to_x(truth[n]) for j, n in enumerate(prob.free)]
     rec = {"design": design, "seed": seed, "converged": bool(r.converged), "q": q, "n_eff": r.n_eff,
@@ -123,7 +129,7 @@ def blind_fit(card, design: str, seed: int) -> dict:
            "se_x": {k: [float(v) for v in np.sqrt(np.maximum(np.diag(c), 0))] for k, c in est.items()
                     if not k.startswith("_")},
            "se_x_plyfit": [float(v) for v in np.sqrt(np.maximum(np.diag(r.covariance_x), 0))],
-           "phi": [float(v) for v in est["_phi"]],
+           "phi": [float(v) for v in est["_phi"]], "sigma_level": float(est["_sigma_level"][0]),
            "rates": [float(rc.rate_mm_min) for rc in recs]}
     return rec
 

@@ -13,6 +13,14 @@ its definition, so that a change of plyfit's default does not change what "befor
 ``iact+lev-sum``
     phi_c = (1^T (I - H_cc) f_c / 1^T f_c)^2 instead (the share of the long-run variance of a
     smooth pattern, as plyfit design's seen fraction did).
+``iact+scale``
+    the ``iact`` meat plus, per curve, the share of a random scale deviation that its residuals
+    do not show, in its own direction: sigma^2 (1 - phi_c) g_c g_c^T with g_c = J_c^T f_c and
+    sigma^2 the pooled relative level variance, sum_c eps_c^2 / sum_c (1 - h_c)^2 with
+    eps_c = f_c^T r_c / ||f_c||^2 and h_c = f_c^T H_cc f_c / ||f_c||^2.
+``iact+lev50``
+    ``iact+lev`` with phi_c replaced by min(1, phi_c / 0.5): only curves whose residuals keep
+    less than half of a scale deviation are corrected.
 ``CR1``, ``CR2``, ``CR3``
     cluster-robust sandwiches with a curve as the cluster: meat sum_c J_c^T A_c r_c r_c^T A_c J_c
     with A_c = I (times C/(C-1)), (I - H_cc)^-1/2 (Bell & McCaffrey 2002) and (I - H_cc)^-1
@@ -53,8 +61,9 @@ def estimators(J, r, owner, f, *, cap: float = 1000.0) -> dict[str, np.ndarray]:
     Bi = np.linalg.inv(J.T @ J)
     hb = hat_blocks(J, sels)
     dof = n / max(n - p, 1)
-    M = {k: np.zeros((p, p)) for k in ("iact", "iact+lev", "iact+lev-sum", "CR1", "CR2", "CR3")}
-    phis = []
+    M = {k: np.zeros((p, p)) for k in ("iact", "iact+lev", "iact+lev-sum", "iact+lev50", "iact+scale",
+                                         "CR1", "CR2", "CR3")}
+    phis, eps2, lev2, scale_terms = [], 0.0, 0.0, []
     for sel, (U, s2) in zip(sels, hb):
         Jc, rc, fc = J[sel], r[sel], f[sel]
         tau = integrated_autocorrelation_time(rc)
@@ -68,6 +77,14 @@ def estimators(J, r, owner, f, *, cap: float = 1000.0) -> dict[str, np.ndarray]:
         phis.append(phi)
         M["iact+lev"] += lrv / max(phi, 1.0 / cap) * JtJ
         M["iact+lev-sum"] += lrv / max(phi_sum, 1.0 / cap) * JtJ
+        M["iact+lev50"] += lrv / max(min(1.0, phi / 0.5), 1.0 / cap) * JtJ
+        ff = max(float(fc @ fc), 1e-300)
+        h = float(fc @ Hf) / ff
+        eps2 += (float(fc @ rc) / ff) ** 2
+        lev2 += (1.0 - h) ** 2
+        gc = Jc.T @ fc
+        scale_terms.append((1.0 - phi) * np.outer(gc, gc))
+        M["iact+scale"] += lrv * JtJ
         g = Jc.T @ rc
         M["CR1"] += np.outer(g, g) * C / max(C - 1, 1)
         for name, power in (("CR2", -0.5), ("CR3", -1.0)):
@@ -75,9 +92,13 @@ def estimators(J, r, owner, f, *, cap: float = 1000.0) -> dict[str, np.ndarray]:
             rc2 = rc + U @ (fac * (U.T @ rc))
             g2 = Jc.T @ rc2
             M[name] += np.outer(g2, g2) * ((C - 1) / C if name == "CR3" else 1.0)
+    sigma2 = eps2 / max(lev2, 1e-12)
+    for t in scale_terms:
+        M["iact+scale"] += sigma2 * t
     out = {}
     for k, m in M.items():
         c = Bi @ m @ Bi
         out[k] = 0.5 * (c + c.T)
     out["_phi"] = np.array(phis)
+    out["_sigma_level"] = np.array([np.sqrt(sigma2)])
     return out

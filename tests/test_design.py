@@ -347,3 +347,54 @@ def test_report_renders_a_design_folder(design_doc, tmp_path):
     rec = doc["recommended"]
     assert f"{rec['rate_mm_min']:g} mm/min, {rec['travel_mm']:g} mm" in html
     assert doc["plan"]["statement"].split(" (")[0][:40] in html.replace("&#x27;", "'")
+
+
+@pytest.fixture(scope="module")
+def lone_fit_dir(tmp_path_factory):
+    """SYNTHETIC: 25 and 125 mm/min x 2 and ONE specimen at 500 mm/min (4 mm), each specimen's
+    stress scaled by its own level (3 % s.d.), white + AR(1) noise, fitted by `plyfit fit`."""
+    import plyfit
+    from test_fit_synth import synthetic_recordings
+
+    card = plyfit.load_card(ROOT / "configs" / "c_peek.yaml")
+    tmp = tmp_path_factory.mktemp("design_lone")
+    recs = synthetic_recordings(card, card.parameters, plan=((25.0, 2), (125.0, 2), (500.0, 1)),
+                                travel_mm=4.0, white_kPa=0.3, ar_kPa=0.5, seed=9)
+    rng = np.random.default_rng(17)
+    names = []
+    for k, r in enumerate(recs):
+        r.shear_stress_kPa = r.shear_stress_kPa * (1.0 + 0.03 * rng.standard_normal())
+        p = tmp / f"V{r.rate_mm_min:g}_{k}.csv"
+        _write(p, r, card)
+        names.append(str(p))
+    out = tmp / "fit"
+    rc = main(["fit", str(ROOT / "configs" / "c_peek.yaml"), *names, "--out", str(out), "--starts", "0",
+               "--no-profiles", "--no-loro", "-q"])
+    assert rc == 0
+    return out
+
+
+def test_prediction_carries_the_fits_level_term_for_a_lone_specimen(lone_fit_dir):
+    """A single specimen at 500 mm/min: the fit adds the share of its scale deviation that the
+    parameters follow (plyfit.fit.uncertainty.level_terms). The design's prediction for the
+    current data still reproduces fit.json's standard errors, and that term is a real part of
+    them (leaving it out would change G or m by more than 5 %)."""
+    from plyfit.design.fitfolder import load_fit_folder
+    from plyfit.design.run import build_information
+
+    fit = load_fit_folder(lone_fit_dir)
+    info, _, _ = build_information(fit, [10.0], [4.0])
+    fj = json.loads((lone_fit_dir / "fit.json").read_text())
+    pr = info.predict()
+    for j, s in enumerate(info.specs):
+        se_fit = fj["parameters"][s.name]["stderr"] / fj["parameters"][s.name]["value"]
+        assert pr.se_x[j] == pytest.approx(se_fit, rel=0.03), s.name
+    lone = [k for k, c in enumerate(info.existing) if c.rate_mm_min == 500.0][0]
+    assert pr.level_share[lone] < 0.3 < min(pr.level_share[k] for k in range(len(info.existing)) if k != lone)
+    assert 0.005 < math.sqrt(info.level_variance) < 0.08    # the 3 % level scatter, roughly
+    sigma2, info.level_variance = info.level_variance, 0.0
+    without = info.predict()
+    info.level_variance = sigma2
+    names = [s.name for s in info.specs]
+    ratio = pr.se_x / without.se_x
+    assert ratio[names.index("G_Pa")] > 1.05 or ratio[names.index("m")] > 1.05, ratio

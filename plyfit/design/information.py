@@ -3,14 +3,18 @@
 The fit (:mod:`plyfit.fit.uncertainty`) reports the sandwich covariance of the log
 parameters x,
 
-    C = B^-1 M B^-1,   B = sum_c w_c^2 D_c^T D_c,   M = sum_c w_c^4 L_c D_c^T D_c,
+    C = B^-1 M B^-1,   B = sum_c w_c^2 D_c^T D_c,
+    M = sum_c w_c^4 [L_c D_c^T D_c + sigma^2 (1 - phi_c) (D_c^T m_c)(D_c^T m_c)^T],
 
 over curves c, with D_c the sensitivities d model / d x of curve c on its fit grid
 (unweighted, kPa per unit x), w_c the curve's weight (:func:`plyfit.fit.grid.point_weights`:
 every rate group the same total weight) and L_c = tau_c s_c^2 its *long-run variance*
-(integrated autocorrelation time times mean squared residual, kPa^2). Written this way it is
-the fit's own formula with the weights taken out of the residuals; the overall scale of the
-weights cancels.
+(integrated autocorrelation time times mean squared residual, kPa^2); the second term is the
+fit's share of a specimen's scale deviation that the parameters follow (phi_c the share its
+residuals keep, sigma^2 the specimens' relative level variance, :func:`fit_level_shares` and
+:func:`plyfit.fit.uncertainty.level_terms`).
+Written this way it is the fit's own formula with the weights taken out of the residuals; the
+overall scale of the weights cancels.
 
 A candidate test adds curves whose D_c come from the model at the fitted parameters on the
 candidate's fit grid (a synthetic constant-rate recording binned like the fit bins a real
@@ -33,7 +37,7 @@ import numpy as np
 from ..errors import ComputationError, UsageError
 from ..fit.predictor import BasePredictor, ParameterSpec
 from ..fit.problem import FitProblem
-from ..fit.uncertainty import t_quantile
+from ..fit.uncertainty import LEVEL_MIN_DOF, t_quantile
 from ..io.recording import Recording
 
 SAMPLES_PER_BIN = 8  # raw samples per grid bin of a synthetic candidate recording
@@ -62,6 +66,7 @@ class Curve:
     level_sum_kPa: float = 0.0          # sum of the model over the bins (1^T m)
     ones_sens: np.ndarray | None = None     # D^T 1 (p)
     level_sens: np.ndarray | None = None    # D^T m (p)
+    level_deviation: float = 0.0            # current curves: m^T (measured - m) / m^T m on the grid
 
 
 def candidate_recording(rate_mm_min: float, travel_mm: float, *, grid_points: int = 160,
@@ -240,6 +245,8 @@ class Prediction:
     logdet: float
     cov_true_x: np.ndarray | None = None   # with the noise's long-run variances (nothing absorbed)
     seen_fraction: np.ndarray | None = None
+    level_share: np.ndarray | None = None    # phi_c: share of a curve's scale deviation its residuals keep
+    level_leverage: np.ndarray | None = None  # h_c
 
 
 MIN_SEEN = 1e-3       # a curve's measured long-run variance is at least this share of its noise's
@@ -266,6 +273,23 @@ def seen_fraction(w2, Bi, level_sum, ones_sens, level_sens) -> np.ndarray:
     return np.maximum(((level_sum - absorbed) / ls) ** 2, MIN_SEEN)
 
 
+def fit_level_shares(w2, Bi, A, level_sq, level_sens) -> tuple[np.ndarray, np.ndarray]:
+    """(phi_c, h_c) of every curve as the fit computes them (:func:`plyfit.fit.uncertainty.level_terms`):
+    phi_c = ||(I - H_cc) m_c||^2 / ||m_c||^2 and h_c = m_c^T H_cc m_c / ||m_c||^2 with
+    H_cc = w_c^2 D_c B^-1 D_c^T, from ``level_sq`` = m^T m, ``level_sens`` = D^T m and A = D^T D:
+
+        m^T H m = w^2 (D^T m)^T B^-1 D^T m,   ||H m||^2 = w^4 (D^T m)^T B^-1 A B^-1 D^T m.
+    """
+    u = np.einsum("ij,cj->ci", Bi, level_sens)                 # B^-1 D^T m per curve
+    mHm = w2 * np.einsum("ci,ci->c", level_sens, u)
+    HmHm = w2 * w2 * np.einsum("ci,cij,cj->c", u, A, u)
+    ok = level_sq > 0
+    ls = np.where(ok, level_sq, 1.0)
+    phi = np.where(ok, np.clip((level_sq - 2.0 * mHm + HmHm) / ls, 0.0, 1.0), 1.0)
+    h = np.where(ok, np.clip(mHm / ls, 0.0, 1.0), 0.0)
+    return phi, h
+
+
 class InformationModel:
     """The current curves plus candidate curves; :meth:`predict` for any multiset of candidates.
 
@@ -284,6 +308,7 @@ class InformationModel:
         self.log = np.array([s.log for s in self.specs])
         self.seen_now: np.ndarray | None = None
         self.value = np.array([s.value for s in self.specs])
+        self.level_variance = 0.0   # sigma^2 of the fit's level term (set by calibrate)
 
     def entries(self, added: Sequence[tuple[int, float]]) -> tuple[list[Curve], np.ndarray]:
         """The current curves (count 1 each) and the candidates of ``added`` with their counts."""
@@ -299,8 +324,13 @@ class InformationModel:
         """Prediction for the current curves plus ``reps`` curves of candidate ``k`` per (k, reps).
 
         The covariance the fit will report: its sandwich with each curve's long-run variance as
-        the fit will *measure* it on its residuals, the noise's times :func:`seen_fraction` in the
-        new design. ``cov_true_x``: the same sandwich with the noise's long-run variances.
+        the fit will *measure* it on its residuals -- a new curve's noise times its
+        :func:`seen_fraction` in the new design; a current curve's measured tau_c s_c^2 times the
+        ratio of its seen fraction in the new design to now (at most ``MAX_INFLATION``), so the
+        prediction for the current data is exactly the fit's -- plus the fit's term for the share of a specimen's scale deviation that its
+        parameters follow, sigma^2 (1 - phi_c) w_c^4 (D_c^T m_c)(D_c^T m_c)^T
+        (:func:`fit_level_shares`; sigma^2 = ``level_variance``, the fit's, from :meth:`calibrate`).
+        ``cov_true_x``: the LRV sandwich with the noise's long-run variances.
         """
         curves, counts = self.entries(added)
         scatter = ({i: self.scatter_kPa.get(i) for i in range(len(self.existing))}
@@ -317,26 +347,45 @@ class InformationModel:
             Bi = np.linalg.inv(B)
         except np.linalg.LinAlgError:
             return self._finish(B, B, q, n_eff, singular=True)
+        level_sens = np.stack([c.level_sens for c in curves])
         phi = seen_fraction(w2, Bi, np.array([c.level_sum_kPa for c in curves]),
-                            np.stack([c.ones_sens for c in curves]), np.stack([c.level_sens for c in curves]))
-        pr = self._finish(B, np.einsum("c,cij->ij", counts * w2 * w2 * lrv * phi, A), q, n_eff)
+                            np.stack([c.ones_sens for c in curves]), level_sens)
+        share, lev = fit_level_shares(w2, Bi, A, np.array([c.n_points * c.model_rms_kPa ** 2 for c in curves]),
+                                      level_sens)
+        seen_lrv = lrv * phi
+        if self.seen_now is not None:   # current curves: what the fit measured, scaled by their new share
+            k = len(self.existing)
+            ratio = np.minimum(phi[:k] / np.maximum(self.seen_now, MIN_SEEN), MAX_INFLATION)
+            seen_lrv[:k] = np.array([c.lrv_fit_kPa2 for c in self.existing]) * ratio
+        M = np.einsum("c,cij->ij", counts * w2 * w2 * seen_lrv, A)
+        M += self.level_variance * np.einsum("c,ci,cj->ij", counts * w2 * w2 * (1.0 - share), level_sens, level_sens)
+        pr = self._finish(B, M, q, n_eff)
         C_true = Bi @ np.einsum("c,cij->ij", counts * w2 * w2 * lrv, A) @ Bi
         pr.cov_true_x = 0.5 * (C_true + C_true.T)
         pr.seen_fraction = phi
+        pr.level_share, pr.level_leverage = share, lev
         return pr
 
     def calibrate(self) -> None:
         """The current curves' noise from the fit's measured tau_c s_c^2: divided by the share the
         current fit leaves in its residuals (:func:`seen_fraction`, at most ``MAX_INFLATION``
-        times), so that the prediction for the current data is the fit's own covariance."""
+        times; used for ``cov_true_x`` and the noise model); their seen fractions now
+        (``seen_now``, which :meth:`predict` scales the measured tau_c s_c^2 by); and the
+        specimens' level variance as the fit estimates it, sigma^2 = sum eps_c^2 / sum (1 - h_c)^2
+        over the current curves (``Curve.level_deviation``; 0 below ``LEVEL_MIN_DOF``)."""
         for c in self.existing:
             c.lrv_kPa2 = float(c.lrv_fit_kPa2)
-        phi = self.predict().seen_fraction
+        self.level_variance = 0.0
+        pr = self.predict()
+        phi = pr.seen_fraction
         if phi is None:
             return
+        den = float(np.sum((1.0 - pr.level_leverage) ** 2))
+        self.level_variance = (float(np.sum([c.level_deviation ** 2 for c in self.existing])) / den
+                               if den >= LEVEL_MIN_DOF else 0.0)
         for c, f in zip(self.existing, phi):
             c.lrv_kPa2 = float(c.lrv_fit_kPa2) / max(float(f), 1.0 / MAX_INFLATION)
-        self.seen_now = phi
+        self.seen_now = np.asarray(phi, float).copy()
 
     def _finish(self, B, M, q, n_eff, singular: bool = False) -> Prediction:
         p = self.p

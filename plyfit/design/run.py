@@ -155,11 +155,14 @@ def build_information(fit: FitFolder, rates: Sequence[float], travels: Sequence[
         if tau is None or rmse is None:
             raise UsageError(f"fit.json: recordings[{i}] has no tau/rmse_kPa (a fit from an older plyfit?)")
         lrv = float(tau) * float(rmse) ** 2 * dof
+        meas = build_grid(fit.recordings[i], fit.grid_points).measured_kPa
+        mm = float(model[i] @ model[i])
         existing.append(Curve(rate_mm_min=float(row["rate_mm_min"]),
                               travel_mm=float(np.max(fit.recordings[i].displacement_mm)),
                               n_points=n_i, A=D[i].T @ D[i], model_rms_kPa=rms, lrv_kPa2=lrv, lrv_fit_kPa2=lrv,
                               level_sum_kPa=float(model[i].sum()), ones_sens=D[i].sum(axis=0),
                               level_sens=D[i].T @ model[i],
+                              level_deviation=float(model[i] @ (meas - model[i])) / mm if mm > 0 else 0.0,
                               n_eff=float(row.get("n_eff") or n_i / float(tau)),
                               source=str(row["file"]), existing=True,
                               varying_rate=bool(getattr(fit.recordings[i], "varying_rate", False))))

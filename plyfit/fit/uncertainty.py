@@ -11,13 +11,27 @@ observations. plyfit's method, named ``"uncertainty_method"`` in fit.json:
        the sum truncated by Geyer's initial positive (monotone) sequence; 1 <= tau_c <= n_c.
        ``n_eff,c = n_c / tau_c``; the fit's n_eff is their sum.
     2. Covariance of x (log parameters), a sandwich over curves:
-       (J^T J)^-1 [sum_c tau_c s_c^2 J_c^T J_c] (J^T J)^-1, with J the Jacobian of the weighted
-       residuals at the optimum (central differences), J_c its rows of curve c and s_c^2 that
-       curve's mean squared residual (times n/(n-p)). Each curve's information is deflated by
-       its own autocorrelation time and misfit, so fast curves with long correlated
-       residuals (which carry most of the information on a and m) are not trusted as if
-       their bins were independent. Standard errors are reported in the parameters' units
-       (delta method: value * se_x for log parameters).
+       (J^T J)^-1 [sum_c (tau_c s_c^2 J_c^T J_c + sigma^2 (1 - phi_c) g_c g_c^T)] (J^T J)^-1,
+       with J the Jacobian of the weighted residuals at the optimum (central differences), J_c
+       its rows of curve c and s_c^2 that curve's mean squared residual (times n/(n-p)). Each
+       curve's information is deflated by its own autocorrelation time and misfit, so fast
+       curves with long correlated residuals (which carry most of the information on a and m)
+       are not trusted as if their bins were independent.
+       The second term puts back what the residuals cannot show: a specimen's deviation is
+       mostly a scale of its whole curve (its own level, h(x), G), and where one curve alone
+       determines a parameter -- a single specimen at a rate of its own, above all at an
+       extreme rate -- the parameters follow that scale and its residuals keep little of it.
+       Modelling the deviation as e f_c (f_c the curve's weighted model, e a random relative
+       level), its residual is e (I - H_cc) f_c (H = J (J^T J)^-1 J^T, H_cc the block of curve
+       c), which keeps the share phi_c = ||(I - H_cc) f_c||^2 / ||f_c||^2, while its score is
+       e g_c, g_c = J_c^T f_c. The specimens' level variance sigma^2 is pooled over all
+       curves, sum_c eps_c^2 / sum_c (1 - h_c)^2 with eps_c = f_c^T r_c / ||f_c||^2 (the curve's
+       level relative to the fit) and h_c = f_c^T H_cc f_c / ||f_c||^2 (what the fit follows of
+       it) -- so the scatter seen between replicates is applied to the curve whose own scatter
+       the fit hides; it is 0 when sum_c (1 - h_c)^2 < 1 (one curve alone shows no specimen
+       scatter: its interval stays the textbook one). (This replaces nothing: the first term
+       holds what the residuals do show. Measured choice, below.) Standard errors are reported
+       in the parameters' units (delta method: value * se_x for log parameters).
     3. Per parameter, kappa_j = var_sandwich / var_naive (naive = s^2 (J^T J)^-1, s^2 =
        S / (n - p), S the weighted residual sum of squares) is its variance inflation and
        ``n / kappa_j`` its effective sample size.
@@ -27,9 +41,20 @@ observations. plyfit's method, named ``"uncertainty_method"`` in fit.json:
        q the 97.5 % Student-t quantile at n_eff - p degrees of freedom -- the same scale as
        the standard error, so for a linear model both give the same interval.
 
-Measured (``tests/test_fit.py`` and the note in the report): on 40 synthetic data sets with
-white plus AR(1) noise (rho = 0.98 per sample) the 95 % intervals held the truth in 90-95 %
-of the cases for each parameter (benchmarks/bench_fit.py --coverage reproduces it).
+Measured (``benchmarks/bench_fit.py --coverage-blind 30``, results in benchmarks/results/): series
+from an independent generator (its own solve_ivp model, 2 % specimen scatter of G and of the
+stress level, AR(1) + white force noise; one h(x) per series, given to the fit), 30 seeds per
+design, Wald intervals. With a single specimen at 500 mm/min next to 5, 25, 125 mm/min x 3
+the sandwich without the level term held G in 20/30 (its estimates scattered 1.8x its
+standard error) and m in 26/30; with it 27/30 and 29/30 (intervals 1.46x and 1.57x as
+wide; k_min, a 1.03-1.05x). On the sample's plan (5, 25, 125 x 3; 40, 60 x 1) and with
+replicates at every rate, where the intervals already held the truth in 28-30/30, the term
+widens them by 1.0-1.2x. Dividing each curve's tau_c s_c^2 by phi_c instead (a CR2/HC2-type
+correction of the long-run variance) also covered, but widened every design by 1.2-1.3x and
+G at 500 mm/min by 2.3x, and a one-curve fit of white noise by 7x (its textbook standard
+error); cluster-robust CR1-CR3 sandwiches under-covered G (50-83 %). Earlier check with
+plyfit's own model (white plus AR(1) noise, rho = 0.98 per sample): 90-95 % per parameter
+(``bench_fit.py --coverage``).
 
 Flags: ``at_bound`` when the optimum lies within 1e-3 (in x) of a bound. ``ci95_open``
 (lower, upper) when the profile reaches the parameter's bound before z reaches q: the
@@ -49,13 +74,19 @@ from scipy import stats as _stats
 from .problem import FitProblem
 
 UNCERTAINTY_METHOD = (
-    "jacobian-sandwich+iact: covariance (J^T J)^-1 [sum over curves of tau_c s_c^2 J_c^T J_c] (J^T J)^-1, "
+    "jacobian-sandwich+iact: covariance (J^T J)^-1 [sum over curves of (tau_c s_c^2 J_c^T J_c + "
+    "sigma^2 (1 - phi_c) g_c g_c^T)] (J^T J)^-1, "
     "tau_c the integrated autocorrelation time of curve c's residuals on its fit grid (1 + 2 sum of "
     "autocorrelations, Geyer initial-positive-sequence truncation), n_eff = sum of n_c / tau_c; "
+    "the second term the share of a specimen-level scale deviation that the parameters follow "
+    "(phi_c = ||(I - H_cc) f_c||^2 / ||f_c||^2 kept in the residuals, H the hat matrix, f_c the "
+    "curve's weighted model, g_c = J_c^T f_c, sigma^2 the specimens' relative level variance pooled "
+    "over curves with leverage correction); "
     "profile-likelihood 95 % intervals on the same scale (threshold q^2 kappa_j s^2 with kappa_j the "
     "parameter's variance inflation, q the Student-t 97.5 % quantile at n_eff - p dof)")
 
 AT_BOUND_X = 1e-3
+LEVEL_MIN_DOF = 1.0    # sum of (1 - h_c)^2 needed to estimate the specimens' level variance
 
 
 def autocorrelation(r: np.ndarray) -> np.ndarray:
@@ -115,11 +146,53 @@ def effective_sample_size(problem: FitProblem, r: np.ndarray) -> dict:
             "n_eff": n_eff, "tau_weighted": float(num / den) if den > 0 else 1.0}
 
 
-def covariance(problem: FitProblem, J: np.ndarray, r: np.ndarray, cost: float, ess: dict) -> dict:
-    """Covariance of x, standard errors and correlation (module docstring, step 3).
+def level_terms(problem: FitProblem, J: np.ndarray, r: np.ndarray, bread: np.ndarray) -> dict:
+    """What the fit absorbs of a random scale deviation of each curve (module docstring, step 2).
 
-    Sandwich ``(J^T J)^-1 [sum_c tau_c s_c^2 J_c^T J_c] (J^T J)^-1`` over curves c; also the
-    per-parameter scale ``kappa_j s^2`` that the profiles use (``scale_x``).
+    A specimen's deviation modelled as e f_c (f_c the curve's weighted model on its grid,
+    f_c = w * measured - r) leaves the residual e (I - H_cc) f_c, H = J (J^T J)^-1 J^T the hat
+    matrix of the weighted Jacobian, H_cc its block of curve c (linearised; the spill-over into
+    the other curves is left out). Per curve:
+
+    * ``seen_fraction`` phi_c = ||(I - H_cc) f_c||^2 / ||f_c||^2 (1: nothing absorbed, 0: all);
+    * ``level_leverage`` h_c = f_c^T H_cc f_c / ||f_c||^2;
+    * ``level_deviation`` eps_c = f_c^T r_c / ||f_c||^2 (the curve's level relative to the fit;
+      E eps_c^2 ~ (1 - h_c)^2 sigma^2);
+    * ``score_direction`` g_c = J_c^T f_c (the score a scale deviation e of curve c adds: e g_c).
+
+    And the pooled relative level variance of the specimens, sigma^2 = sum_c eps_c^2 /
+    sum_c (1 - h_c)^2, or 0 when sum_c (1 - h_c)^2 < ``LEVEL_MIN_DOF`` (the curves' levels are
+    followed so closely that the data cannot show a specimen scatter -- one curve alone).
+    """
+    f = problem.w * problem.measured - r
+    per, num, den = {}, 0.0, 0.0
+    for i in problem.active:
+        sel = problem.owner == i
+        Jc, fc, rc = J[sel], f[sel], r[sel]
+        ff = float(fc @ fc)
+        if ff <= 0:
+            per[i] = {"seen_fraction": 1.0, "level_leverage": 0.0, "level_deviation": 0.0,
+                      "score_direction": np.zeros(J.shape[1])}
+            continue
+        Hf = Jc @ (bread @ (Jc.T @ fc))
+        kept = fc - Hf
+        h = float(min(max(float(fc @ Hf) / ff, 0.0), 1.0))
+        eps = float(fc @ rc) / ff
+        per[i] = {"seen_fraction": float(min(max(float(kept @ kept) / ff, 0.0), 1.0)), "level_leverage": h,
+                  "level_deviation": eps, "score_direction": Jc.T @ fc}
+        num += eps * eps
+        den += (1.0 - h) ** 2
+    sigma2 = num / den if den >= LEVEL_MIN_DOF else 0.0
+    return {"per_curve": per, "level_variance": sigma2, "level_dof": den}
+
+
+def covariance(problem: FitProblem, J: np.ndarray, r: np.ndarray, cost: float, ess: dict) -> dict:
+    """Covariance of x, standard errors and correlation (module docstring, steps 2-3).
+
+    Sandwich ``(J^T J)^-1 [sum_c (tau_c s_c^2 J_c^T J_c + sigma^2 (1 - phi_c) g_c g_c^T)] (J^T J)^-1``
+    over curves c (:func:`level_terms`; stored in ``ess["per_curve"][c]`` as ``seen_fraction``
+    and ``level_deviation``, sigma^2 as ``ess["level_variance"]``); also the per-parameter
+    scale ``kappa_j s^2`` that the profiles use (``scale_x``).
     """
     n, p = J.shape
     s2 = cost / max(n - p, 1)
@@ -137,6 +210,9 @@ def covariance(problem: FitProblem, J: np.ndarray, r: np.ndarray, cost: float, e
     if not np.isfinite(cond) or cond > 1e12:
         return out
     bread = np.linalg.inv(J.T @ J)
+    lev = level_terms(problem, J, r, bread)
+    sigma2 = lev["level_variance"]
+    ess["level_variance"], ess["level_dof"] = sigma2, lev["level_dof"]
     meat = np.zeros((p, p))
     dof_fac = n / max(n - p, 1)
     for i, pc in ess["per_curve"].items():
@@ -144,6 +220,11 @@ def covariance(problem: FitProblem, J: np.ndarray, r: np.ndarray, cost: float, e
         Jc, rc = J[sel], r[sel]
         s2c = float(rc @ rc) / max(rc.size, 1) * dof_fac
         meat += pc["tau"] * s2c * (Jc.T @ Jc)
+        lt = lev["per_curve"].get(i)
+        if lt is not None:
+            pc["seen_fraction"], pc["level_deviation"] = lt["seen_fraction"], lt["level_deviation"]
+            g = lt["score_direction"]
+            meat += sigma2 * (1.0 - lt["seen_fraction"]) * np.outer(g, g)
     cov = bread @ meat @ bread
     cov = 0.5 * (cov + cov.T)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
