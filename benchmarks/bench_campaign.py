@@ -122,6 +122,8 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
             "kinds_ok_before": all(kinds_before[n] == law.kind for n, law in truth.items()),
             "E_inside": e_in, "E_inside_statistical": e_in_stat, "E_inside_gls": e_gls,
             "E": {n: (laws[n].get("activation_energy_J_mol"), laws[n].get("activation_energy_ci95")) for n in truth},
+            "E_statistical": {n: laws[n]["evidence"].get("interval", {}).get(energy_name(n), {}).get("ci95_statistical")
+                              for n in truth if laws[n]["kind"] == "arrhenius"},
             "held_out": rows, "seconds": seconds, "seconds_stages": dict(out.seconds),
             "interlayer_bootstrap": out.settings.get("interlayer_bootstrap")}
 

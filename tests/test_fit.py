@@ -194,6 +194,92 @@ def test_ignoring_autocorrelation_would_give_too_narrow_intervals(peek_card):
     assert np.all(se_x > 2.0 * naive)
 
 
+def _level_problem(curves, deviations):
+    """Curves f_c sharing one scale parameter (J = -f: d residual / d ln scale), residuals
+    pure level deviations r_c = e_c f_c, weights 1."""
+    from types import SimpleNamespace
+    f = np.concatenate(curves)
+    r = np.concatenate([e * c for e, c in zip(deviations, curves)])
+    owner = np.concatenate([np.full(c.size, i) for i, c in enumerate(curves)])
+    prob = SimpleNamespace(w=np.ones(f.size), measured=f + r, owner=owner, active=list(range(len(curves))),
+                           n=f.size, p=1)
+    return prob, -f[:, None], r
+
+
+def test_level_term_by_hand():
+    """Three curves f, 2f, f sharing one scale parameter: the fit follows the share
+    h_c = ||f_c||^2 / sum ||f||^2 (1/6, 4/6, 1/6) of each curve's level, the residuals keep
+    phi_c = (1 - h_c)^2, sigma^2 = sum e_c^2 / sum (1 - h_c)^2, and the covariance adds
+    sigma^2 (1 - phi_c) ||f_c||^4 / (sum ||f||^2)^2 to the long-run-variance sandwich."""
+    from plyfit.fit.uncertainty import covariance, effective_sample_size, level_terms
+    base = np.linspace(1.0, 2.0, 60)
+    curves, e = [base, 2.0 * base, base], [0.03, -0.015, 0.01]
+    prob, J, r = _level_problem(curves, e)
+    nf = [float(c @ c) for c in curves]
+    tot = sum(nf)
+    lev = level_terms(prob, J, r, np.linalg.inv(J.T @ J))
+    h = [v / tot for v in nf]
+    for i in range(3):
+        assert lev["per_curve"][i]["level_leverage"] == pytest.approx(h[i], rel=1e-12)
+        assert lev["per_curve"][i]["seen_fraction"] == pytest.approx((1 - h[i]) ** 2, rel=1e-12)
+        assert lev["per_curve"][i]["level_deviation"] == pytest.approx(e[i], rel=1e-12)
+    sigma2 = sum(x * x for x in e) / sum((1 - v) ** 2 for v in h)
+    assert lev["level_variance"] == pytest.approx(sigma2, rel=1e-12)
+    ess = effective_sample_size(prob, r)
+    cov = covariance(prob, J, r, float(r @ r), ess)["cov_x"][0, 0]
+    n = r.size
+    lrv = sum(ess["per_curve"][i]["tau"] * float(r[prob.owner == i] @ r[prob.owner == i]) / curves[i].size
+              * n / (n - 1) * nf[i] for i in range(3))
+    extra = sigma2 * sum((1 - (1 - v) ** 2) * x * x for v, x in zip(h, nf))
+    assert cov == pytest.approx((lrv + extra) / tot ** 2, rel=1e-10)
+
+
+def test_level_term_needs_curves_that_show_their_level():
+    """One curve alone (its level is the parameter) shows no specimen scatter: no level term,
+    the textbook standard error of a mean stays; of four replicates each keeps (3/4)^2."""
+    from plyfit.fit.uncertainty import level_terms
+    base = np.linspace(1.0, 2.0, 60)
+    prob, J, r = _level_problem([base], [0.05])
+    lev = level_terms(prob, J, r, np.linalg.inv(J.T @ J))
+    assert lev["level_variance"] == 0.0 and lev["per_curve"][0]["seen_fraction"] == pytest.approx(0.0, abs=1e-12)
+    prob, J, r = _level_problem([base] * 4, [0.02, -0.02, 0.01, -0.01])
+    lev = level_terms(prob, J, r, np.linalg.inv(J.T @ J))
+    assert lev["per_curve"][0]["seen_fraction"] == pytest.approx(0.75 ** 2)
+    assert lev["level_variance"] == pytest.approx((2 * 0.02 ** 2 + 2 * 0.01 ** 2) / (4 * 0.75 ** 2))
+
+
+@pytest.mark.slow
+def test_lone_fast_specimen_is_covered_on_independent_data():
+    """A fixed subset of ``benchmarks/bench_fit.py --coverage-blind`` (design lone500, seeds
+    0-7): series from the independent generator (no plyfit code; 2 % scatter of G and of the
+    stress level per specimen) with 5, 25, 125 mm/min x 3 and ONE specimen at 500 mm/min. The
+    fit follows the lone specimen's level (seen fraction < 0.2) and not the slow ones' (> 0.9);
+    the pooled level scatter is the generator's 2 % within a factor 2; G's 95 % interval holds
+    the truth in at least 6 of 8 series (the sandwich without the level term: 20/30 in the
+    benchmark)."""
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parent.parent
+    sys.path.insert(0, str(root / "benchmarks"))
+    try:
+        import independent_data
+        independent_data.generator()
+    except Exception as exc:  # noqa: BLE001 - the generator is on another branch
+        pytest.skip(f"independent generator not available: {exc}")
+    import bench_fit
+    import plyfit
+    card = plyfit.load_card(root / "configs" / "c_peek.yaml")
+    hits = 0
+    for seed in range(8):
+        rec = bench_fit.blind_fit(card, "lone500", seed)
+        phi = dict(zip(rec["rates"], rec["phi"]))
+        assert phi[500.0] < 0.2 and phi[5.0] > 0.9, rec["phi"]
+        assert 0.01 < rec["sigma_level"] < 0.04
+        j = rec["free"].index("G_Pa")
+        hits += abs(rec["x_hat"][j] - rec["x_true"][j]) <= rec["q"] * rec["se_x_plyfit"][j]
+    assert hits >= 6, hits
+
+
 # --------------------------------------------------------------------------- multi-start
 
 class SineToy(Predictor):
