@@ -520,8 +520,8 @@ def _parameter_table(run: _Run, unc: dict, prof: dict) -> dict:
         ident[n] = why is None
         if any(ci_open.get(n, (False, False))) and ident[n]:
             ends = [e for e, o in zip(("lower", "upper"), ci_open[n]) if o]
-            run.warn(f"the 95 % interval of {n} reaches its {' and '.join(ends)} bound "
-                     f"[{spec.lower:.4g}, {spec.upper:.4g}]: the true limit lies beyond it")
+            run.warn(f"the 95 % interval of {n} is cut at the {' and '.join(ends)} end of its fit range "
+                     f"({spec.lower:.4g} to {spec.upper:.4g}): the true limit of the interval lies beyond it")
         if bound[n]:
             run.warn(f"{n} = {values[n]:.4g} is at a bound of its range "
                      f"[{spec.lower:.4g}, {spec.upper:.4g}]")
