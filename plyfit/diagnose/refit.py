@@ -38,6 +38,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..fit.engine import latin_hypercube
 from ..fit.grid import rate_groups
 from ..fit.problem import PENALTY_KPA, FitProblem, solve_many
 from ..fit.uncertainty import (at_bound, covariance, effective_sample_size, summarise_values,
@@ -50,15 +51,6 @@ LORO_ROUNDS = 10
 ABSORB_ROUNDS = 20
 
 
-def _lhs(rng: np.random.Generator, n: int, boxes: list[tuple[float, float]]) -> np.ndarray:
-    """Latin hypercube: one point per stratum of each coordinate, strata shuffled (as the fit engine)."""
-    p = len(boxes)
-    u = (rng.permuted(np.tile(np.arange(n), (p, 1)), axis=1).T + rng.random((n, p))) / n
-    lo = np.array([b[0] for b in boxes])
-    hi = np.array([b[1] for b in boxes])
-    return lo + u * (hi - lo)
-
-
 def multistart(problem: FitProblem, x_init: np.ndarray, *, seed: int, n_starts: int, n_refine: int):
     """Best solution of the multi-start (module docstring); returns a
     :class:`~plyfit.fit.problem.Solution` polished at full resolution."""
@@ -66,7 +58,7 @@ def multistart(problem: FitProblem, x_init: np.ndarray, *, seed: int, n_starts: 
     if n_starts > 0 and problem.p:
         rng = np.random.default_rng(seed)
         v_init = problem.values_of(x_init)
-        X = _lhs(rng, n_starts, [s.start_box(v_init[s.name]) for s in problem.free_specs])
+        X = latin_hypercube(rng, n_starts, [s.start_box(v_init[s.name]) for s in problem.free_specs])
         costs = [problem.cost_of(r) for r in problem.residuals_many([x_init, *X], coarse=True)]
         ok = [k for k in np.argsort(costs[1:]) if costs[1 + k] < 0.5 * problem.n * PENALTY_KPA ** 2]
         cands += [X[k] for k in ok[:max(n_refine - 1, 0)]]

@@ -159,8 +159,9 @@ class _Run:
             self.notify(message)
 
 
-def _lhs(rng: np.random.Generator, n: int, boxes: list[tuple[float, float]]) -> np.ndarray:
-    """Latin hypercube: one point per stratum of each coordinate, strata shuffled."""
+def latin_hypercube(rng: np.random.Generator, n: int, boxes: list[tuple[float, float]]) -> np.ndarray:
+    """Latin hypercube: one point per stratum of each coordinate, strata shuffled (the multi-start
+    points of the fit engine and of the diagnosis refits)."""
     p = len(boxes)
     u = (rng.permuted(np.tile(np.arange(n), (p, 1)), axis=1).T + rng.random((n, p))) / n
     lo = np.array([b[0] for b in boxes])
@@ -346,7 +347,7 @@ def _screen_starts(run: _Run, x_init: np.ndarray, seed: int, n_starts: int,
     cands = [x_init]
     starts: list[dict] = []
     if n_starts > 0:
-        X = _lhs(rng, n_starts, boxes)
+        X = latin_hypercube(rng, n_starts, boxes)
         stage = _Stage(run.tick, f"screening {n_starts} starts", n_starts)
         costs = [problem.cost_of(r) for r in problem.residuals_many([x_init, *X], coarse=True)]
         stage.finish()
