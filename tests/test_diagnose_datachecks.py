@@ -77,3 +77,32 @@ def test_a_zero_load_before_motion_gives_no_offset(seed):
 def test_no_samples_before_motion_means_no_check():
     rng = np.random.default_rng(0)
     assert check_load_offset([recording(rng, 25.0)]) is None
+
+
+def test_samples_at_rest_without_offset_hold_the_model_offset_at_the_measured_value():
+    """With samples at rest that show no offset, a load_offset candidate may fit the drift only:
+    its offset enters at the measured value, whatever the cell pattern's estimate was (a free
+    offset would stand in for a tau_y other than the card's, against the recordings)."""
+    from types import SimpleNamespace
+
+    from plyfit.diagnose import run as drun
+
+    rng = np.random.default_rng(7)
+    recs = [recording(rng, r, pre_kPa=0.0) for r in (5.0, 25.0, 125.0)]
+    chk = check_load_offset(recs)
+    assert chk is not None and not chk["found"]
+    measured = chk["parameters"]["offset_kPa"]["value"]
+    state0 = {"values": {"G_Pa": 500.0}, "effects": []}
+    fake = SimpleNamespace(effects=None, card=None, base=SimpleNamespace(recordings=recs))
+    loc = SimpleNamespace(checks=[chk], map0="map0")
+    state, mp, names, fixed = drun._data_informed(fake, state0, loc)
+    assert names == [] and state is state0 and fixed == {"offset_kPa": measured}
+
+    seen = []
+    runner = SimpleNamespace(map=lambda fn, jobs: seen.extend(jobs) or [None] * len(jobs))
+    fake_run = SimpleNamespace(runner=runner, seed=0, tick=lambda *a: None, lap=lambda *a: None)
+    drun._refit_candidates(fake_run, state0, [(["load_offset"], {"offset_kPa": 4.0, "drift_kPa_per_min": 1.0})],
+                           fixed, "candidates")
+    names_, start, _seed, fixed_names, _starts = seen[0]
+    assert names_ == ["load_offset"] and start["offset_kPa"] == measured and start["drift_kPa_per_min"] == 1.0
+    assert "offset_kPa" in fixed_names

@@ -316,6 +316,13 @@ def _data_informed(run: _Run, state0: dict, loc: _Located):
     names = []
     for chk in loc.checks:
         name = chk["effect"]
+        if chk["effect"] == "load_offset" and not chk["found"]:
+            # Samples at rest measured the load-cell zero and found no offset: a model-fitted
+            # offset would contradict the recordings (it would stand in for a tau_y other than
+            # the card's). The offset stays at its measured value; a load_offset candidate
+            # can still add the drift, which the samples at rest cannot see.
+            fixed.update({k: v["value"] for k, v in chk["parameters"].items()})
+            continue
         if not chk["found"] or (run.effects is not None and name not in run.effects):
             continue
         if get_effect(name).not_applicable(run.card, run.base.recordings) or not _acts_on(name, run.base):
@@ -381,7 +388,7 @@ def _n_found(sel: _Selected) -> int:
 def _refit_candidates(run: _Run, current: dict, jobs: list, fixed, label: str) -> list[dict]:
     """Multi-start refits of candidate models ``jobs`` = [(effect names to add, start estimate)]."""
     run.tick(label, 0, len(jobs))
-    fits = run.runner.map(select._fit_task, [(current["effects"] + list(names), {**current["values"], **est},
+    fits = run.runner.map(select._fit_task, [(current["effects"] + list(names), {**current["values"], **est, **fixed},
                                               run.seed, tuple(fixed), CANDIDATE_STARTS)
                                              for names, est in jobs])
     run.tick(label, len(jobs), len(jobs))
