@@ -90,6 +90,14 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
     t0 = time.perf_counter()
     out = run_campaign(load_campaign(path), settings=settings)
     seconds = time.perf_counter() - t0
+    if os.environ.get("PLYFIT_BENCH_KEEP"):   # per-condition fits, for criteria tried later
+        import pickle
+        keep = Path(os.environ["PLYFIT_BENCH_KEEP"])
+        keep.mkdir(parents=True, exist_ok=True)
+        with open(keep / f"{scenario}_{seed}.pkl", "wb") as fh:
+            pickle.dump(([out.condition_results[i] for i in out.series],
+                         [out.campaign.conditions[i].temperature_C for i in out.series],
+                         out.reference_temperature_C), fh)
     doc = campaign_document(out)
     laws = doc["laws"]
     names = [n for n in truth]
@@ -137,14 +145,15 @@ def _frac(rs, key, sub=None):
     return k, n
 
 
-def coverage(n_seeds: int, scenarios, results_path: Path) -> list[dict]:
+def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0) -> list[dict]:
+    """Seeds seed_offset + 1 .. seed_offset + n_seeds of every scenario (module docstring)."""
     from bench_fit import wilson
     rows = []
     if results_path.exists():
         rows = [json.loads(x) for x in results_path.read_text().splitlines() if x.strip()]
     done = {(r["scenario"], r["seed"]) for r in rows}
     for sc in scenarios:
-        for seed in range(1, n_seeds + 1):
+        for seed in range(seed_offset + 1, seed_offset + n_seeds + 1):
             if (sc, seed) in done:
                 continue
             tmp = Path(tempfile.mkdtemp(prefix="bench-campaign-"))
@@ -159,7 +168,7 @@ def coverage(n_seeds: int, scenarios, results_path: Path) -> list[dict]:
                   f"(statistical only: {'ok' if r['kinds_ok_before'] else 'BAD'})  E inside {r['E_inside']}  "
                   f"held-out/own " + ", ".join(f"{h['temperature_C']:g}: {h['ratio_to_own_fit']:.2f}" for h in r["held_out"])
                   + f"  ({r['seconds']:.0f} s)", flush=True)
-    rows = [r for r in rows if r["scenario"] in scenarios and r["seed"] <= n_seeds]
+    rows = [r for r in rows if r["scenario"] in scenarios and seed_offset < r["seed"] <= seed_offset + n_seeds]
     print("\nscenario   seeds  kinds right (total / stat. only)  E in joint 95 % (total / stat. part)")
     for sc in scenarios:
         rs = [r for r in rows if r["scenario"] == sc]
@@ -208,6 +217,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--coverage", type=int, default=0, help="seeds per scenario")
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
+    ap.add_argument("--seed-offset", type=int, default=0, help="seeds offset+1 .. offset+N (fresh draws)")
     ap.add_argument("--results", type=Path, default=ROOT / "benchmarks" / "results" / "campaign_coverage.jsonl")
     ap.add_argument("--speed", action="store_true")
     ap.add_argument("--workers", type=int, default=2)
@@ -215,7 +225,7 @@ def main() -> None:
     print(f"plyfit campaign benchmark; plan {PLAN}; {FIT.strip()}; cpu count {os.cpu_count()}", flush=True)
     if a.coverage:
         a.results.parent.mkdir(parents=True, exist_ok=True)
-        coverage(a.coverage, a.scenarios.split(","), a.results)
+        coverage(a.coverage, a.scenarios.split(","), a.results, a.seed_offset)
     if a.speed:
         speed(a.workers)
     if not (a.coverage or a.speed):
