@@ -56,6 +56,10 @@ SCENARIOS = {
                   "a": L("arrhenius", 4.6, T_REF, 80e3), "m": L("constant", 1.95, T_REF)},
     "G_falls": {"G_Pa": L("arrhenius", 500, T_REF, -40e3), "k_min_per_s": L("arrhenius", 0.75, T_REF, 60e3),
                 "a": L("arrhenius", 4.6, T_REF, 100e3), "m": L("constant", 1.95, T_REF)},
+    # a constant beside an Arrhenius k_min: the collinear pair (Eq. 10) with one slope truly zero,
+    # the case in which a joint rule for correlated slopes could make a constant parameter Arrhenius
+    "a_const": {"G_Pa": L("constant", 500, T_REF), "k_min_per_s": L("arrhenius", 0.75, T_REF, 80e3),
+                "a": L("constant", 4.6, T_REF), "m": L("constant", 1.95, T_REF)},
 }
 PLAN = ((5.0, 2), (25.0, 2), (60.0, 1), (125.0, 2))
 FIT = "fit: {starts: 8, segments: 32, grid_points: 100}\n"
@@ -80,6 +84,27 @@ def independent_generator(scenario: str):
     return gen
 
 
+def _replayed(camp, kept: Path, settings=None):
+    """run_campaign with the per-condition fits taken from a PLYFIT_BENCH_KEEP file of the same
+    scenario and seed (the fits are deterministic, so this equals refitting them) -- to judge a
+    change of the later stages (laws, joint fit) on the same fits in a quarter of the time."""
+    import pickle
+    import plyfit.campaign.run as run
+    with open(kept, "rb") as fh:
+        results, temps, _ = pickle.load(fh)
+    order = sorted(range(len(camp.conditions)), key=lambda i: camp.conditions[i].temperature_C)
+    assert [camp.conditions[i].temperature_C for i in order] == temps, (kept, temps)
+    full = [None] * len(order)
+    for i, r in zip(order, results):
+        full[i] = r
+    real = run._condition_stage
+    run._condition_stage = lambda *a, **k: list(full)
+    try:
+        return run_campaign(camp, settings=settings)
+    finally:
+        run._condition_stage = real
+
+
 def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settings=None) -> dict:
     """Generate and fit one campaign; the score of the study (module docstring)."""
     from plyfit.campaign.joint import energy_name
@@ -88,9 +113,15 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
     path = mcd.write_campaign(folder, seed=seed, plan=plan, fit_block=fit_block,
                               generator=independent_generator(scenario), name=f"bench {scenario} seed {seed}")
     t0 = time.perf_counter()
-    out = run_campaign(load_campaign(path), settings=settings)
+    camp = load_campaign(path)
+    replay = (Path(os.environ["PLYFIT_BENCH_REPLAY"]) / f"{scenario}_{seed}.pkl"
+              if os.environ.get("PLYFIT_BENCH_REPLAY") else None)
+    if replay is not None and replay.is_file():
+        out = _replayed(camp, replay, settings)
+    else:
+        out = run_campaign(camp, settings=settings)
     seconds = time.perf_counter() - t0
-    if os.environ.get("PLYFIT_BENCH_KEEP"):   # per-condition fits, for criteria tried later
+    if os.environ.get("PLYFIT_BENCH_KEEP") and not (replay and replay.is_file()):   # per-condition fits, for later criteria
         import pickle
         keep = Path(os.environ["PLYFIT_BENCH_KEEP"])
         keep.mkdir(parents=True, exist_ok=True)

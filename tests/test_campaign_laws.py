@@ -130,3 +130,104 @@ def test_pressure_trend_detects_a_real_slope_only():
     assert tr["slope_per_kPa"] == pytest.approx(0.01, rel=1e-9) and tr["significant"]
     flat = pressure_trend([10, 20], [Point(385, 500, 0.05), Point(385, 505, 0.05)])
     assert not flat["significant"] and flat["p_value"] > 0.5
+
+
+def _exact_results(temps, slopes, se, corr_kmin_a: float):
+    """Per-condition 'fits' lying exactly on ln p = ln p_ref + beta x (no scatter: Birge ratio 0,
+    so the slopes' covariance is the stated one), each with the same covariance Sigma: se of
+    ln(G, k_min, a, m) and a correlation between ln k_min and ln a only (no a-m correlation,
+    so the pivot velocity is 1 mm/s and a is tested as itself)."""
+    cov = np.diag(np.asarray(se) ** 2)
+    cov[1, 2] = cov[2, 1] = corr_kmin_a * se[1] * se[2]
+    ref = np.log([500.0, 0.75, 4.6, 1.95])
+    out = []
+    q = 1.96
+    for t in temps:
+        x = 1 / (t + 273.15) - 1 / (385.0 + 273.15)
+        v = dict(zip(NAMES, np.exp(ref + np.asarray(slopes) * x)))
+        out.append(SimpleNamespace(
+            values=v, free=list(NAMES), settings={"t_quantile": q}, covariance_x=cov,
+            ci95={n: (v[n] * math.exp(-q * s), v[n] * math.exp(q * s)) for n, s in zip(NAMES, se)},
+            ci95_open={n: (False, False) for n in NAMES}, stderr={n: None for n in NAMES},
+            identifiable={n: True for n in NAMES}))
+    return out, cov
+
+
+def _hand_slope_tests(temps, slopes, cov):
+    """z of each slope and the joint chi2 of (k_min, a), by hand: every condition with the same
+    Sigma and every parameter with a slope, GLS is ordinary least squares per parameter and
+    cov(beta) = Sigma / S_xx, S_xx = sum (x_c - mean x)^2."""
+    x = np.array([1 / (t + 273.15) - 1 / (385.0 + 273.15) for t in temps])
+    cb = cov / np.sum((x - x.mean()) ** 2)
+    z = np.asarray(slopes) / np.sqrt(np.diag(cb))
+    b = np.asarray(slopes)[[1, 2]]
+    chi2 = float(b @ np.linalg.solve(cb[np.ix_([1, 2], [1, 2])], b))
+    return z, chi2
+
+
+def test_collinear_slopes_jointly_significant_are_both_kept():
+    """k_min and a: slopes with |z| < 1.96 each but strongly anti-correlated (rho -0.95, as
+    through Eq. 10), so jointly far beyond chi2(2) 5 %: both stay Arrhenius under the joint
+    rule; backward elimination alone makes one of them constant. An uncorrelated slope (G)
+    with |z| < 1.96 is still made constant, and m without a slope stays constant."""
+    temps = (370.0, 385.0, 400.0)
+    se = [0.02, 0.30, 0.30, 0.04]
+    # beta = -E/R; E chosen so that |z| is ~1.2 for k_min and a and ~1.0 for G (hand check below)
+    x = np.array([1 / (t + 273.15) - 1 / 658.15 for t in temps])
+    sxx = np.sum((x - x.mean()) ** 2)
+    slopes = [-1.0 * se[0] / math.sqrt(sxx), -1.2 * se[1] / math.sqrt(sxx), -1.2 * se[2] / math.sqrt(sxx), 0.0]
+    res, cov = _exact_results(temps, slopes, se, -0.95)
+    z, chi2 = _hand_slope_tests(temps, slopes, cov)
+    assert np.all(np.abs(z) < 1.96) and chi2 > 5.99, (z, chi2)       # the premise, by hand
+    laws, ev = select_laws(res, temps, NAMES, {}, 385.0)              # the default rule
+    assert [laws[n].kind for n in NAMES] == ["constant", "arrhenius", "arrhenius", "constant"], ev
+    assert ev["a"]["held_with"]["parameter"] == "k_min_per_s" or ev["k_min_per_s"]["held_with"]["parameter"] == "a"
+    for n, j in (("k_min_per_s", 1), ("a", 2)):   # exact data: the GLS start is the truth
+        assert laws[n].activation_energy_J_mol == pytest.approx(-R * slopes[j], rel=1e-6)
+    off, _ = select_laws(res, temps, NAMES, {}, 385.0, collinear=None)
+    assert sorted(off[n].kind for n in ("k_min_per_s", "a")) == ["arrhenius", "constant"]
+    assert off["G_Pa"].kind == "constant"
+
+
+def test_collinear_pair_not_jointly_significant_is_made_constant():
+    """The same correlation, but slopes along the poorly determined direction (opposite
+    signs with rho -0.95): jointly insignificant, so both constant; and with no correlation
+    the slopes at |z| ~1.8, jointly significant, are not held (the rule needs collinearity)."""
+    temps = (370.0, 385.0, 400.0)
+    se = [0.02, 0.30, 0.30, 0.04]
+    x = np.array([1 / (t + 273.15) - 1 / 658.15 for t in temps])
+    sxx = np.sum((x - x.mean()) ** 2)
+    slopes = [0.0, -1.2 * se[1] / math.sqrt(sxx), 1.2 * se[2] / math.sqrt(sxx), 0.0]
+    res, cov = _exact_results(temps, slopes, se, -0.95)
+    z, chi2 = _hand_slope_tests(temps, slopes, cov)
+    assert np.all(np.abs(z) < 1.96) and chi2 < 5.99, (z, chi2)
+    laws, ev = select_laws(res, temps, NAMES, {}, 385.0)
+    assert all(laws[n].kind == "constant" for n in NAMES), ev
+    slopes = [0.0, -1.8 * se[1] / math.sqrt(sxx), -1.8 * se[2] / math.sqrt(sxx), 0.0]
+    res, cov = _exact_results(temps, slopes, se, 0.0)
+    z, chi2 = _hand_slope_tests(temps, slopes, cov)
+    assert np.all(np.abs(z) < 1.96) and chi2 > 5.99, (z, chi2)   # jointly significant, uncorrelated
+    laws, ev = select_laws(res, temps, NAMES, {}, 385.0)
+    assert all(laws[n].kind == "constant" for n in NAMES), ev
+
+
+def test_stacked_gls_with_independent_conditions_is_the_per_condition_gls():
+    """gls_stacked on a block-diagonal weight matrix (independent conditions) gives the
+    per-condition GLS of :func:`gls`: slopes, their standard errors and chi2."""
+    from plyfit.campaign.laws import gls_stacked
+    rng = np.random.default_rng(5)
+    temps = (360.0, 380.0, 400.0, 420.0)
+    xs = [1 / (t + 273.15) - 1 / 658.15 for t in temps]
+    thetas, Ws = [], []
+    for _ in temps:
+        A = rng.normal(size=(4, 4))
+        Ws.append(A @ A.T + 4 * np.eye(4))
+        thetas.append(np.log([500, 0.7, 4.0, 2.0]) + rng.normal(0, 0.1, 4))
+    W = np.zeros((16, 16))
+    for c, Wc in enumerate(Ws):
+        W[4 * c:4 * c + 4, 4 * c:4 * c + 4] = Wc
+    g1 = gls(thetas, Ws, xs, slopes=[0, 2])
+    g2 = gls_stacked(np.concatenate(thetas), W, xs, 4, [0, 2])
+    for k in ("alpha", "beta", "beta_se", "alpha_se"):
+        assert np.allclose(np.nan_to_num(g1[k]), np.nan_to_num(g2[k]), rtol=1e-10, atol=1e-14), k
+    assert g1["chi2"] == pytest.approx(g2["chi2"], rel=1e-10) and g1["dof"] == g2["dof"]

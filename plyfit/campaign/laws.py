@@ -11,14 +11,18 @@ laws of :mod:`plyfit.physics.laws` make one linear model for all parameters at o
 fitted by generalised least squares (weights Sigma_c^-1: the within-condition correlations,
 e.g. a with m through Eq. 10, are used, so a constant m sharpens the slope of a).
 
-Sigma_c is the condition's *total* covariance when its fit ran an interlayer bootstrap
+Sigma is the conditions' *total* covariance when their fits ran an interlayer bootstrap
 (``plyfit campaign`` does, :data:`plyfit.campaign.run.INTERLAYER_BOOTSTRAP` realisations):
 the statistical part plus the covariance of the refits over other h(x) realisations
-(:func:`interlayer_covariance`). Every condition's specimens have their own h(x) and G, above
-all, absorbs it (the start-up slope is G V <1/h>), so without that part a difference between
-the specimen sets of two temperatures reads as a temperature law. The conditions' interlayer
-parts are taken as independent (another specimen set at each temperature); their effect on
-the joint fit's unknowns is :func:`propagated_interlayer_covariance`.
+(:func:`stacked_covariance`). G, above all, absorbs h(x) (the start-up slope is G V <1/h>),
+so without that part a difference between the specimen sets of two temperatures reads as a
+temperature law. The conditions' ln p are stacked (:func:`stacked_covariance`); their
+interlayer parts are taken as independent (another specimen set, with its own h(x), at each
+temperature), although ``plyfit campaign`` refits them on the same realisations: treating
+them as joint over those realisations would cancel in the slopes every shift common to all
+temperatures, also the part that is each specimen set's own, and made the slopes
+overconfident on data whose specimens each had their own h(x) (:data:`SHARE_REALISATIONS`).
+Their effect on the joint fit's unknowns is :func:`propagated_interlayer_covariance`.
 
 a and m trade off through Eq. (10), k_max = k_min + a V^m: within one condition only the
 rate-law term near the middle of the tested rates is well determined, so the slopes of ln a
@@ -28,14 +32,27 @@ ln a_p is uncorrelated with m (ln V_p = -sum_c cov_c(ln a, ln m) / sum_c m_c var
 covariances mapped by the delta method); with m constant, a_p and a have the same
 activation energy, so the kind found for a_p is the kind of a.
 
-**Criterion** (decided here): backward elimination at the 5 % level. Start with every
-parameter Arrhenius (kinds given in the campaign file stay as given); repeatedly make
-constant the parameter whose slope has the smallest |z| = |beta_j| / se(beta_j) while that
-|z| <= 1.96; stop when every remaining slope differs from zero at the 5 % level. se(beta) is
+**Criterion** (decided here): backward elimination at the 5 % level with a joint rule for
+collinear slopes. Start with every parameter Arrhenius (kinds given in the campaign file stay
+as given); repeatedly make constant the parameter whose slope has the smallest
+|z| = |beta_j| / se(beta_j) among those with |z| <= 1.96 that are not *held*; stop when every
+remaining slope is significant at the 5 % level or held. Joint rule: two slopes, each with
+|z| <= 1.96, whose GLS estimates are correlated with |rho| >= :data:`COLLINEAR` (0.8: the
+correlation nearly triples the variance of each, 1 / (1 - rho^2) >= 2.8; set before the
+study and kept: 0.7 did better on the first seeds of benchmarks/bench_campaign.py but held
+spurious slopes on fresh ones, see the README), are held both
+when they are jointly significant (Wald chi2 of the pair above 5.99, its 5 % point with
+2 dof): the data then say that one of them depends on temperature but not which -- k_min and
+a trade off through Eq. (10), k_max = k_min + a V^m, so their slopes are strongly
+anti-correlated -- and making either constant hands its share to the other with an interval
+that no longer holds the truth. A slope with such a partner and not held is made constant
+only after the slopes without one (their removal sharpens the pair's joint test); a slope
+collinear with one that is significant alone is judged by its own z. se(beta) is
 inflated by the Birge ratio sqrt(chi2 / dof) when that exceeds 1 (scatter beyond the
 per-condition covariances -- specimen variation, model error -- must not count as
 evidence). ``evidence`` reports for each parameter its slope z and p-value in the last
-model that had it free, the step at which it was made constant, the Birge ratio, and the
+model that had it free, the step at which it was made constant, the partner that held it
+(``held_with``: partner, slope correlation, joint chi2 and p-value), the Birge ratio, and the
 one-parameter weighted regression (:func:`regression`) with Delta AIC for reference.
 The GLS line is only the start of the joint fit (:mod:`plyfit.campaign.joint`), whose
 intervals are the ones to trust.
@@ -53,10 +70,21 @@ from ..physics.laws import TemperatureLaw, inverse_temperature
 from ..physics.viscosity import KELVIN, R_GAS
 
 Z_CRITICAL = float(_stats.norm.ppf(0.975))   # 1.96: two-sided 5 % slope test
+CHI2_2DOF_5PCT = float(_stats.chi2.ppf(0.95, 2))   # 5.99: joint test of two slopes
+# The conditions' interlayer parts independent (False) or joint over shared realisations (True,
+# stacked_covariance): every condition's specimens have their own h(x), so the part of a
+# condition's h(x) error that is its own specimen set's does not cancel in the slopes. Measured
+# on the shipped synthetic sample campaign (every specimen its own h(x)): shared, the slope of
+# a came out z = -13.8 and its joint E interval [83, 112] kJ/mol missed the true 50 kJ/mol.
+SHARE_REALISATIONS = False
+COLLINEAR = 0.8   # |correlation| of two GLS slopes from which they are judged jointly (module docstring)
 CRITERION = ("backward elimination at the 5 % level: all parameters Arrhenius (given kinds fixed), "
              "then the parameter with the smallest |slope z| of ln p against 1/T is made constant while "
-             "|z| <= 1.96; generalised least squares with the per-condition covariances, se inflated by "
-             "the Birge ratio when > 1")
+             "|z| <= 1.96, except that two slopes with |z| <= 1.96 each, correlated with |rho| >= 0.8, "
+             "are both kept when jointly significant (Wald chi2, 2 dof, 5 %) and are otherwise removed "
+             "after the uncorrelated ones; generalised least squares with the conditions' covariances "
+             "(statistical + interlayer bootstrap, independent between conditions), se inflated by the "
+             "Birge ratio when > 1")
 
 
 @dataclass(frozen=True)
@@ -219,37 +247,42 @@ def pressure_trend(pressures_kPa: Sequence[float], points: Sequence[Point]) -> d
 
 # --- all parameters at once: generalised least squares and backward elimination ---------------
 
-def interlayer_covariance(res, names: Sequence[str]) -> np.ndarray | None:
-    """Covariance of ln p (``names``) over the interlayer-bootstrap refits of one condition's
-    fit (:mod:`plyfit.fit.bootstrap`): S_h = mean_k d_k d_k^T, d_k = ln p_k - ln p_hat (about
-    the fit, as ``ci95_total``), scaled by (q_h / q)^2 -- q_h the Student-t 97.5 % quantile with
-    n_used - 1 dof, q the fit's -- so that the diagonal of D R D + S_h gives the half-widths
-    of ``ci95_total``. None without a bootstrap (or fewer than 2 usable refits)."""
+def interlayer_deviations(res, names: Sequence[str]) -> tuple[np.ndarray, tuple] | None:
+    """The interlayer-bootstrap refits of one condition's fit (:mod:`plyfit.fit.bootstrap`) as
+    deviations d_k = (q_h / q) (ln p_k - ln p_hat) of ``names`` (K x p; about the fit, as
+    ``ci95_total``; q_h the Student-t 97.5 % quantile with K - 1 dof, q the fit's, so that
+    the diagonal of D R D + d^T d / K gives the half-widths of ``ci95_total``), and the key of
+    the realisations (how they were made, their seeds, which were used): conditions with the
+    same key were refitted on the same h(x) realisations. None without a usable bootstrap."""
     boot = getattr(res, "bootstrap", None)
     if not boot or not all(n in res.free for n in names):
         return None
-    used = [r for r in boot.get("refits", []) if r.get("used", True)
+    refits = boot.get("refits", [])
+    used = [k for k, r in enumerate(refits) if r.get("used", True)
             and all((r.get("values", {}).get(n) or 0) > 0 for n in names)]
     if len(used) < 2:
         return None
     hat = np.array([math.log(res.values[n]) for n in names])
-    d = np.array([[math.log(r["values"][n]) for n in names] for r in used]) - hat
+    d = np.array([[math.log(refits[k]["values"][n]) for n in names] for k in used]) - hat
     q = float(res.settings.get("t_quantile", Z_CRITICAL))
     q_h = float(_stats.t.ppf(0.975, len(used) - 1))
-    return (q_h / q) ** 2 * (d.T @ d) / len(used)
+    how = boot.get("realisations", {}) or {}
+    key = (how.get("method"), str(how.get("file")), tuple(how.get("seeds") or ()), how.get("seed"),
+           how.get("block_points"), tuple(used))
+    return (q_h / q) * d, key
 
 
-def _condition_block(res, names: Sequence[str], total: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """theta = ln p of ``names`` and its weight matrix Sigma^-1 for one per-condition fit.
+def interlayer_covariance(res, names: Sequence[str]) -> np.ndarray | None:
+    """S_h = d^T d / K of one condition (:func:`interlayer_deviations`), or None."""
+    got = interlayer_deviations(res, names)
+    return None if got is None else got[0].T @ got[0] / got[0].shape[0]
 
-    Sigma = D R D + S_h: R the correlation of the fit's sandwich covariance (identity where it
-    is not available), D the standard errors of ln p from the reported 95 % intervals (so the
-    weights agree with the intervals the user sees), S_h the interlayer-bootstrap covariance
-    (:func:`interlayer_covariance`; with ``total`` and when the fit ran a bootstrap): each
-    condition's own specimen set has its own h(x), an uncertainty the statistical interval
-    does not hold and that differs between conditions. A parameter without information gets
-    zero weight.
-    """
+
+def _statistical_block(res, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """theta = ln p of ``names``, its statistical covariance D R D and which entries carry
+    information: R the correlation of the fit's sandwich covariance (identity where it is not
+    available), D the standard errors of ln p from the reported 95 % intervals (so the weights
+    agree with the intervals the user sees); an unidentifiable or wholly open interval: none."""
     p = len(names)
     theta = np.array([math.log(res.values[n]) if res.values[n] > 0 else 0.0 for n in names])
     q = float(res.settings.get("t_quantile", Z_CRITICAL))
@@ -263,18 +296,62 @@ def _condition_block(res, names: Sequence[str], total: bool = True) -> tuple[np.
         d = np.sqrt(np.maximum(np.diag(c), 0.0))
         if np.all(d > 0) and np.all(np.isfinite(c)):
             corr = c / np.outer(d, d)
-    S_h = interlayer_covariance(res, names) if total else None
     ok = np.isfinite(se) & (se > 0)
-    W = np.zeros((p, p))
+    sig = np.zeros((p, p))
+    sig[np.ix_(ok, ok)] = corr[np.ix_(ok, ok)] * np.outer(se[ok], se[ok])
+    return theta, sig, ok
+
+
+def stacked_covariance(results, names: Sequence[str], total: bool = True,
+                       shared: bool = SHARE_REALISATIONS) -> dict:
+    """All conditions' ln p stacked (C p), their total covariance and the interlayer part of it.
+
+    Sigma = blockdiag(statistical covariances) + S_h. S_h from the conditions' interlayer
+    bootstraps: when every condition was refitted on the *same* realisations (``plyfit
+    campaign`` runs them so: one base card, one seed), S_h = D^T D / K with D = [d_1 ... d_C]
+    the stacked deviations of realisation k in every condition -- the card's h(x) is the same
+    at every temperature, so the shift another h(x) causes is shared by all conditions and
+    cancels in the slopes except for the part that differs with temperature (law of total
+    variance over the realisation, jointly for all conditions). That holds only if the
+    specimens of all conditions shared one h(x); with ``shared`` False (the default,
+    :data:`SHARE_REALISATIONS`) and otherwise each condition's own d^T d / K, independent
+    between conditions. ``total`` False: S_h = 0.
+    """
+    blocks = [_statistical_block(r, names) for r in results]
+    p, C = len(names), len(results)
+    theta = np.concatenate([b[0] for b in blocks])
+    ok = np.concatenate([b[2] for b in blocks])
+    stat = np.zeros((C * p, C * p))
+    for c, b in enumerate(blocks):
+        stat[c * p:(c + 1) * p, c * p:(c + 1) * p] = b[1]
+    S_h = np.zeros_like(stat)
+    paired = False
+    devs = [interlayer_deviations(r, names) for r in results] if total else [None] * C
+    if any(d is not None for d in devs):
+        keys = {d[1] for d in devs if d is not None}
+        if shared and all(d is not None for d in devs) and len(keys) == 1:
+            D = np.hstack([d[0] for d in devs])
+            S_h = D.T @ D / D.shape[0]
+            paired = True
+        else:
+            for c, d in enumerate(devs):
+                if d is not None:
+                    S_h[c * p:(c + 1) * p, c * p:(c + 1) * p] = d[0].T @ d[0] / d[0].shape[0]
+    mask = np.outer(ok, ok)
+    return {"theta": theta, "sigma": np.where(mask, stat + S_h, 0.0), "interlayer": np.where(mask, S_h, 0.0),
+            "informative": ok, "p": p, "n_conditions": C, "paired": paired,
+            "bootstrap": any(d is not None for d in devs)}
+
+
+def _weights(sigma: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    W = np.zeros_like(sigma)
     if ok.any():
-        sub = corr[np.ix_(ok, ok)] * np.outer(se[ok], se[ok])
-        if S_h is not None:
-            sub = sub + S_h[np.ix_(ok, ok)]
+        sub = sigma[np.ix_(ok, ok)]
         try:
             W[np.ix_(ok, ok)] = np.linalg.inv(sub)
         except np.linalg.LinAlgError:
-            W[np.ix_(ok, ok)] = np.diag(1.0 / np.diag(sub))
-    return theta, W
+            W[np.ix_(ok, ok)] = np.linalg.pinv(sub)
+    return W
 
 
 def law_design(x: float, names: Sequence[str], slopes: Sequence[int]) -> np.ndarray:
@@ -287,32 +364,77 @@ def law_design(x: float, names: Sequence[str], slopes: Sequence[int]) -> np.ndar
     return A
 
 
+def gls_stacked(theta: np.ndarray, W: np.ndarray, xs: Sequence[float], p: int, slopes: Sequence[int]) -> dict:
+    """theta_c = alpha + beta x_c (beta_j free for j in ``slopes``) by GLS on the stacked
+    vector with the full weight matrix W (conditions may be correlated); keys as :func:`gls`."""
+    S = list(slopes)
+    k = p + len(S)
+    A = np.vstack([law_design(x, range(p), S) for x in xs])
+    N = A.T @ W @ A
+    cov = np.linalg.pinv(N)
+    u = cov @ (A.T @ W @ theta)
+    r = theta - A @ u
+    chi2 = float(r @ W @ r)
+    dof = int(np.count_nonzero(np.any(W != 0, axis=1))) - k
+    birge = math.sqrt(chi2 / dof) if dof > 0 else None
+    infl = max(1.0, birge) if birge is not None else 1.0
+    beta = np.zeros(p)
+    beta_se = np.full(p, np.nan)
+    beta[S] = u[p:]
+    beta_se[S] = np.sqrt(np.maximum(np.diag(cov)[p:], 0.0)) * infl
+    alpha_se = np.sqrt(np.maximum(np.diag(cov)[:p], 0.0)) * infl
+    return {"alpha": u[:p], "alpha_se": alpha_se, "beta": beta, "beta_se": beta_se, "chi2": chi2,
+            "dof": dof, "birge_ratio": birge, "determined": np.diag(N)[:p] > 0, "K": cov @ A.T @ W,
+            "cov_slopes": cov[p:, p:] * infl * infl}
+
+
+def pivot_stacked(st: dict, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """(theta, Sigma) with ln a replaced by ln a_p = ln a + m ln V_p in every condition (module
+    docstring), V_p [mm/s] from the conditions' total covariance blocks; unchanged (V_p None)
+    without both a and m informative somewhere."""
+    theta, sigma, ok, p = st["theta"], st["sigma"], st["informative"], st["p"]
+    if "a" not in names or "m" not in names:
+        return theta, sigma, None
+    ia, im = list(names).index("a"), list(names).index("m")
+    num = den = 0.0
+    for c in range(st["n_conditions"]):
+        o = c * p
+        if ok[o + ia] and ok[o + im]:
+            num += sigma[o + ia, o + im]
+            den += math.exp(theta[o + im]) * sigma[o + im, o + im]
+    if den <= 0:
+        return theta, sigma, None
+    L = -num / den
+    T = np.eye(theta.size)
+    th = theta.copy()
+    for c in range(st["n_conditions"]):
+        o = c * p
+        m = math.exp(theta[o + im])
+        T[o + ia, o + im] = L * m                  # d(ln a + m L) / d ln m
+        th[o + ia] = theta[o + ia] + m * L
+    return th, T @ sigma @ T.T, float(math.exp(L))
+
+
 def propagated_interlayer_covariance(results, temperatures_C, names: Sequence[str], kinds: dict[str, str],
                                      reference_temperature_C: float) -> tuple[list[str], np.ndarray] | None:
-    """Covariance of the law unknowns that the conditions' h(x) uncertainty adds.
+    """Covariance of the law unknowns that the h(x) uncertainty adds.
 
     The joint fit's unknowns are, to first order, the GLS combination u = K theta of the
-    per-condition estimates (u = (ln p_ref of every parameter, beta = -E/R of the Arrhenius
-    ones); K = N^-1 A^T W with the total weights of :func:`_condition_block`). With each
-    condition's interlayer part S_h,c independent between conditions (each specimen set has
-    its own h(x)), Var_h(u) = sum_c K_c S_h,c K_c^T. Returned in the joint fit's spec names and
-    x (ln p_ref; E in J/mol = -R beta); None when no condition has a bootstrap.
+    stacked per-condition estimates (u = (ln p_ref of every parameter, beta = -E/R of the
+    Arrhenius ones); K = N^-1 A^T W with the total weights of :func:`stacked_covariance`), so
+    Var_h(u) = K S_h K^T (S_h the interlayer part: shared between conditions refitted on the
+    same realisations). Returned in the joint fit's spec names and x (ln p_ref; E in J/mol =
+    -R beta); None when no condition has a bootstrap.
     """
-    S_hs = [interlayer_covariance(r, names) for r in results]
-    if all(S is None for S in S_hs):
+    st = stacked_covariance(results, names)
+    if not st["bootstrap"]:
         return None
     x0 = inverse_temperature(reference_temperature_C)
     slopes = [j for j, n in enumerate(names) if kinds.get(n) == "arrhenius"]
-    blocks = [_condition_block(r, names) for r in results]
-    As = [law_design(inverse_temperature(t) - x0, names, slopes) for t in temperatures_C]
-    N = sum(A.T @ W @ A for A, (_, W) in zip(As, blocks))
-    Ni = np.linalg.pinv(N)
-    V = np.zeros_like(N)
-    for A, (_, W), S in zip(As, blocks, S_hs):
-        if S is None:
-            continue
-        K = Ni @ A.T @ W
-        V += K @ S @ K.T
+    xs = [inverse_temperature(t) - x0 for t in temperatures_C]
+    fitg = gls_stacked(st["theta"], _weights(st["sigma"], st["informative"]), xs, len(names), slopes)
+    K = fitg["K"]
+    V = K @ st["interlayer"] @ K.T
     from .joint import energy_name
     spec_names = list(names) + [energy_name(names[j]) for j in slopes]
     scale = np.array([1.0] * len(names) + [-R_GAS] * len(slopes))
@@ -360,52 +482,65 @@ def gls(thetas, weights, xs, slopes: Sequence[int]) -> dict:
             "dof": dof, "birge_ratio": birge, "determined": determined}
 
 
-def pivot_transform(thetas, weights, names) -> tuple[list, list, float | None]:
-    """(thetas, weights) with ln a replaced by ln a_p = ln a + m ln V_p (module docstring), and
-    V_p [mm/s]; unchanged (V_p None) without both a and m or their covariances."""
-    if "a" not in names or "m" not in names:
-        return thetas, weights, None
-    ia, im = list(names).index("a"), list(names).index("m")
-    num = den = 0.0
-    covs = []
-    for th, W in zip(thetas, weights):
+def _slope_correlation(fitg: dict, S: Sequence[int], j: int, k: int) -> float:
+    """Correlation of the GLS slopes j and k (both in ``S``); 0 when either is undetermined."""
+    cov = fitg["cov_slopes"]
+    i, m = list(S).index(j), list(S).index(k)
+    if cov[i, i] <= 0 or cov[m, m] <= 0:
+        return 0.0
+    return float(cov[i, m] / math.sqrt(cov[i, i] * cov[m, m]))
+
+
+def _partners(fitg: dict, S: Sequence[int], j: int, collinear: float | None, z: dict) -> list[int]:
+    """The free slopes k != j, not significant alone (|z_k| <= 1.96), whose correlation with
+    slope j is at least ``collinear`` in magnitude (none when ``collinear`` is None)."""
+    if collinear is None:
+        return []
+    return [k for k in S if k != j and z.get(k, math.inf) <= Z_CRITICAL
+            and abs(_slope_correlation(fitg, S, j, k)) >= collinear]
+
+
+def _held_by_partner(fitg: dict, S: Sequence[int], j: int, collinear: float | None, z: dict,
+                     names: Sequence[str], record: dict) -> bool:
+    """True when slope j and a slope it is strongly correlated with are each not significant
+    alone but are jointly (the joint rule of the module docstring).
+
+    Partners: the other slopes still free with |rho(beta_j, beta_k)| >= ``collinear`` and
+    |z_k| <= 1.96 (a partner significant alone already carries the temperature dependence
+    on its own, and j is tested against it by its own z). Jointly significant: the Wald
+    chi2 = b^T C^-1 b of the two slopes above its 5 % point with 2 dof (5.99). The data then
+    say that one of the two depends on temperature but not which (k_min and a through
+    Eq. 10, k_max = k_min + a V^m, of Pierik et al. 2024), and making either constant would
+    hand its share to the other with an interval that no longer holds the truth.
+    ``collinear`` None: never held. The partner found is recorded in ``record``.
+    """
+    S = list(S)
+    cov = fitg["cov_slopes"]
+    for other in _partners(fitg, S, j, collinear, z):
+        idx = [S.index(j), S.index(other)]
+        b = np.array([fitg["beta"][j], fitg["beta"][other]])
         try:
-            C = np.linalg.pinv(W)
+            chi2 = float(b @ np.linalg.solve(cov[np.ix_(idx, idx)], b))
         except np.linalg.LinAlgError:
-            C = None
-        covs.append(C)
-        if C is None or W[ia, ia] == 0 or W[im, im] == 0:
             continue
-        num += C[ia, im]
-        den += math.exp(th[im]) * C[im, im]
-    if den <= 0:
-        return thetas, weights, None
-    L = -num / den
-    out_t, out_w = [], []
-    for th, W, C in zip(thetas, weights, covs):
-        m = math.exp(th[im])
-        T = np.eye(len(th))
-        T[ia, im] = L * m                      # d(ln a + m L) / d ln m
-        th2 = th.copy()
-        th2[ia] = th[ia] + m * L
-        if C is None or W[ia, ia] == 0 or W[im, im] == 0:
-            out_t.append(th2)
-            out_w.append(W)
-            continue
-        Ti = np.linalg.inv(T)
-        out_t.append(th2)
-        out_w.append(Ti.T @ W @ Ti)            # (T C T^T)^-1
-    return out_t, out_w, float(math.exp(L))
+        if chi2 > CHI2_2DOF_5PCT:
+            record["held_with"] = {"parameter": names[other], "slope_correlation": _slope_correlation(fitg, S, j, other),
+                                   "joint_chi2": chi2, "joint_p_value": float(_stats.chi2.sf(chi2, 2))}
+            return True
+    return False
 
 
 def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Sequence[str],
-                forced: dict[str, str], reference_temperature_C: float, *, total: bool = True) -> tuple[dict, dict]:
+                forced: dict[str, str], reference_temperature_C: float, *, total: bool = True,
+                collinear: float | None = COLLINEAR) -> tuple[dict, dict]:
     """Laws (GLS start values) and evidence of the parameters ``names`` (module docstring);
-    ``total`` False leaves the interlayer part out of the conditions' covariances."""
-    blocks = [_condition_block(r, names, total) for r in results]
-    thetas0 = [b[0] for b in blocks]
-    weights0 = [b[1] for b in blocks]
-    thetas, weights, v_pivot = pivot_transform(thetas0, weights0, names)
+    ``total`` False leaves the interlayer part out of the conditions' covariance; ``collinear``
+    (a correlation, or None) keeps a slope that is significant jointly with a strongly
+    correlated one (:func:`_held_by_partner`)."""
+    st = stacked_covariance(results, names, total)
+    p = len(names)
+    theta_t, sigma_t, v_pivot = pivot_stacked(st, names)
+    W_t = _weights(sigma_t, st["informative"])
     x0 = inverse_temperature(reference_temperature_C)
     xs = [inverse_temperature(t) - x0 for t in temperatures_C]
     n_temps = len({round(t, 6) for t in temperatures_C})
@@ -414,33 +549,44 @@ def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Seque
     steps: dict[int, dict] = {}
     step = 0
     while True:
-        fitg = gls(thetas, weights, xs, S)
+        fitg = gls_stacked(theta_t, W_t, xs, p, S)
         cand = [j for j in S if j in free_kind]
         if not cand:
             break
         z = {j: abs(fitg["beta"][j] / fitg["beta_se"][j]) if fitg["beta_se"][j] > 0 else 0.0 for j in cand}
         for j in cand:
             steps[j] = _slope_record(fitg, j, step)
-        weakest = min(cand, key=lambda j: (z[j], j))
-        if z[weakest] > Z_CRITICAL:
+        removable = [j for j in cand if z[j] <= Z_CRITICAL
+                     and not _held_by_partner(fitg, S, j, collinear, z, names, steps[j])]
+        if not removable:
             break
+        # a slope with a collinear partner is judged with it last: first the others go (their
+        # removal sharpens the pair's joint test), then the pair, if not jointly significant
+        alone = [j for j in removable if not _partners(fitg, S, j, collinear, z)]
+        weakest = min(alone or removable, key=lambda j: (z[j], j))
         steps[weakest]["made_constant_at_step"] = step
         S = [j for j in S if j != weakest]
         step += 1
+    theta = st["theta"]
     if v_pivot is not None:   # the start values of the chosen laws in the card's basis (a, m)
-        fitg = gls(thetas0, weights0, xs, S)
-        thetas = thetas0
+        fitg = gls_stacked(theta, _weights(st["sigma"], st["informative"]), xs, p, S)
     laws, evidence = {}, {}
+    C = st["n_conditions"]
     for j, n in enumerate(names):
         kind = "arrhenius" if j in S else "constant"
-        value = math.exp(fitg["alpha"][j]) if fitg["determined"][j] else math.exp(float(np.mean([t[j] for t in thetas])))
+        value = (math.exp(fitg["alpha"][j]) if fitg["determined"][j]
+                 else math.exp(float(np.mean([theta[c * p + j] for c in range(C)]))))
         if kind == "arrhenius":
             law = TemperatureLaw("arrhenius", value, reference_temperature_C, float(-R_GAS * fitg["beta"][j]))
         else:
             law = TemperatureLaw("constant", value, reference_temperature_C)
         ev = {"criterion": CRITERION, "chosen_by": "campaign file" if n in forced else "evidence",
               "n_conditions": len(results), "birge_ratio_final": fitg["birge_ratio"],
-              "dof_final": fitg["dof"]}
+              "dof_final": fitg["dof"],
+              "covariance": ("statistical + interlayer bootstrap, shared between conditions (same h(x) "
+                             "realisations)" if st["paired"] else
+                             "statistical + interlayer bootstrap per condition" if st["bootstrap"] else
+                             "statistical")}
         if n == "a" and v_pivot is not None:
             ev["tested_as"] = f"a_p = a V_p^m at the pivot velocity V_p = {v_pivot:.4g} mm/s"
             ev["pivot_velocity_mm_s"] = v_pivot

@@ -13,9 +13,10 @@ Stages (each a function below):
    statistical interval does not hold and that differs from condition to condition.
 3. :func:`choose_laws` -- per parameter constant or Arrhenius from the per-condition values
    and intervals (:mod:`plyfit.campaign.laws` states the criterion); kinds given in the
-   campaign file are forced. tau_c2/tau_y get a law only when asked. The evidence uses each
-   condition's *total* covariance (statistical + interlayer bootstrap,
-   :func:`plyfit.campaign.laws.interlayer_covariance`).
+   campaign file are forced. tau_c2/tau_y get a law only when asked. The evidence uses the
+   conditions' *total* covariance (statistical + interlayer bootstrap, jointly over the
+   conditions refitted on the same h(x) realisations:
+   :func:`plyfit.campaign.laws.stacked_covariance`).
 4. :func:`fit_joint` (one job for the joint fit, one per held-out condition, all independent)
    -- the joint fit of all conditions with the law parameters as unknowns
    (:class:`~plyfit.campaign.joint.JointPredictor`), its intervals from the same uncertainty
