@@ -20,6 +20,14 @@ inside the joint fit's 95 % interval (total, and its statistical part alone; a k
 wrongly counts as a miss); each held-out temperature's predicted RMSE over its own
 per-condition fit's RMSE (385 C interpolated; 370 and 400 C extrapolated from the other two).
 
+Scenarios: ``sample``, ``fast_kmin``, ``G_falls`` (SCENARIOS below) and ``a_const`` (k_min
+Arrhenius beside a constant a: the collinear pair with one slope truly zero, where a joint rule
+for correlated slopes could make a constant parameter Arrhenius). ``--seed-offset K`` runs
+seeds K+1..K+N (fresh draws). PLYFIT_BENCH_KEEP=DIR pickles each campaign's per-condition
+fits; PLYFIT_BENCH_REPLAY=DIR reuses them (deterministic: the same as refitting) so that a
+change of the law criterion or the joint fit is judged on the same fits in a fraction of
+the time.
+
 Speed: the shipped sample campaign (33 recordings, default settings), serial and with
 2 workers; the documents must agree apart from date/command/execution. The machine is
 shared: the printed load average says how busy it was.

@@ -77,6 +77,11 @@ CHI2_2DOF_5PCT = float(_stats.chi2.ppf(0.95, 2))   # 5.99: joint test of two slo
 # on the shipped synthetic sample campaign (every specimen its own h(x)): shared, the slope of
 # a came out z = -13.8 and its joint E interval [83, 112] kJ/mol missed the true 50 kJ/mol.
 SHARE_REALISATIONS = False
+# The pairs the joint rule applies to: k_min and a, which trade off through Eq. (10) whatever
+# the test plan. Not any correlated pair: G's slope can be as correlated with k_min's on a
+# plan with few rates, and then the pair is jointly significant through k_min alone and would
+# keep a constant G Arrhenius (seen on tests/test_campaign.py's tiny campaign).
+JOINT_PAIRS = frozenset({frozenset(("k_min_per_s", "a"))})
 COLLINEAR = 0.8   # |correlation| of two GLS slopes from which they are judged jointly (module docstring)
 CRITERION = ("backward elimination at the 5 % level: all parameters Arrhenius (given kinds fixed), "
              "then the parameter with the smallest |slope z| of ln p against 1/T is made constant while "
@@ -491,12 +496,15 @@ def _slope_correlation(fitg: dict, S: Sequence[int], j: int, k: int) -> float:
     return float(cov[i, m] / math.sqrt(cov[i, i] * cov[m, m]))
 
 
-def _partners(fitg: dict, S: Sequence[int], j: int, collinear: float | None, z: dict) -> list[int]:
-    """The free slopes k != j, not significant alone (|z_k| <= 1.96), whose correlation with
-    slope j is at least ``collinear`` in magnitude (none when ``collinear`` is None)."""
+def _partners(fitg: dict, S: Sequence[int], j: int, collinear: float | None, z: dict,
+              names: Sequence[str]) -> list[int]:
+    """The free slopes k != j, not significant alone (|z_k| <= 1.96), that form a pair of
+    :data:`JOINT_PAIRS` with j and whose correlation with slope j is at least ``collinear`` in
+    magnitude (none when ``collinear`` is None)."""
     if collinear is None:
         return []
     return [k for k in S if k != j and z.get(k, math.inf) <= Z_CRITICAL
+            and frozenset((names[j], names[k])) in JOINT_PAIRS
             and abs(_slope_correlation(fitg, S, j, k)) >= collinear]
 
 
@@ -516,7 +524,7 @@ def _held_by_partner(fitg: dict, S: Sequence[int], j: int, collinear: float | No
     """
     S = list(S)
     cov = fitg["cov_slopes"]
-    for other in _partners(fitg, S, j, collinear, z):
+    for other in _partners(fitg, S, j, collinear, z, names):
         idx = [S.index(j), S.index(other)]
         b = np.array([fitg["beta"][j], fitg["beta"][other]])
         try:
@@ -562,7 +570,7 @@ def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Seque
             break
         # a slope with a collinear partner is judged with it last: first the others go (their
         # removal sharpens the pair's joint test), then the pair, if not jointly significant
-        alone = [j for j in removable if not _partners(fitg, S, j, collinear, z)]
+        alone = [j for j in removable if not _partners(fitg, S, j, collinear, z, names)]
         weakest = min(alone or removable, key=lambda j: (z[j], j))
         steps[weakest]["made_constant_at_step"] = step
         S = [j for j in S if j != weakest]
