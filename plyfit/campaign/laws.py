@@ -36,8 +36,9 @@ activation energy, so the kind found for a_p is the kind of a.
 collinear slopes. Start with every parameter Arrhenius (kinds given in the campaign file stay
 as given); repeatedly make constant the parameter whose slope has the smallest
 |z| = |beta_j| / se(beta_j) among those with |z| <= 1.96 that are not *held*; stop when every
-remaining slope is significant at the 5 % level or held. Joint rule: two slopes, each with
-|z| <= 1.96, whose GLS estimates are correlated with |rho| >= :data:`COLLINEAR` (0.8: the
+remaining slope is significant at the 5 % level or held. Joint rule: the slopes of k_min and
+a (:data:`JOINT_PAIRS`), each with |z| <= 1.96, when their GLS estimates are correlated with
+|rho| >= :data:`COLLINEAR` (0.8: the
 correlation nearly triples the variance of each, 1 / (1 - rho^2) >= 2.8; set before the
 study and kept: 0.7 did better on the first seeds of benchmarks/bench_campaign.py but held
 spurious slopes on fresh ones, see the README), are held both
@@ -85,7 +86,8 @@ JOINT_PAIRS = frozenset({frozenset(("k_min_per_s", "a"))})
 COLLINEAR = 0.8   # |correlation| of two GLS slopes from which they are judged jointly (module docstring)
 CRITERION = ("backward elimination at the 5 % level: all parameters Arrhenius (given kinds fixed), "
              "then the parameter with the smallest |slope z| of ln p against 1/T is made constant while "
-             "|z| <= 1.96, except that two slopes with |z| <= 1.96 each, correlated with |rho| >= 0.8, "
+             "|z| <= 1.96, except that the slopes of k_min and a, with |z| <= 1.96 each and correlated with "
+             "|rho| >= 0.8, "
              "are both kept when jointly significant (Wald chi2, 2 dof, 5 %) and are otherwise removed "
              "after the uncorrelated ones; generalised least squares with the conditions' covariances "
              "(statistical + interlayer bootstrap, independent between conditions), se inflated by the "
