@@ -20,6 +20,14 @@ inside the joint fit's 95 % interval (total, and its statistical part alone; a k
 wrongly counts as a miss); each held-out temperature's predicted RMSE over its own
 per-condition fit's RMSE (385 C interpolated; 370 and 400 C extrapolated from the other two).
 
+Scenarios: ``sample``, ``fast_kmin``, ``G_falls`` (SCENARIOS below) and ``a_const`` (k_min
+Arrhenius beside a constant a: the collinear pair with one slope truly zero, where a joint rule
+for correlated slopes could make a constant parameter Arrhenius). ``--seed-offset K`` runs
+seeds K+1..K+N (fresh draws). PLYFIT_BENCH_KEEP=DIR pickles each campaign's per-condition
+fits; PLYFIT_BENCH_REPLAY=DIR reuses them (deterministic: the same as refitting) so that a
+change of the law criterion or the joint fit is judged on the same fits in a fraction of
+the time.
+
 Speed: the shipped sample campaign (33 recordings, default settings), serial and with
 2 workers; the documents must agree apart from date/command/execution. The machine is
 shared: the printed load average says how busy it was.
@@ -56,6 +64,10 @@ SCENARIOS = {
                   "a": L("arrhenius", 4.6, T_REF, 80e3), "m": L("constant", 1.95, T_REF)},
     "G_falls": {"G_Pa": L("arrhenius", 500, T_REF, -40e3), "k_min_per_s": L("arrhenius", 0.75, T_REF, 60e3),
                 "a": L("arrhenius", 4.6, T_REF, 100e3), "m": L("constant", 1.95, T_REF)},
+    # a constant beside an Arrhenius k_min: the collinear pair (Eq. 10) with one slope truly zero,
+    # the case in which a joint rule for correlated slopes could make a constant parameter Arrhenius
+    "a_const": {"G_Pa": L("constant", 500, T_REF), "k_min_per_s": L("arrhenius", 0.75, T_REF, 80e3),
+                "a": L("constant", 4.6, T_REF), "m": L("constant", 1.95, T_REF)},
 }
 PLAN = ((5.0, 2), (25.0, 2), (60.0, 1), (125.0, 2))
 FIT = "fit: {starts: 8, segments: 32, grid_points: 100}\n"
@@ -80,6 +92,27 @@ def independent_generator(scenario: str):
     return gen
 
 
+def _replayed(camp, kept: Path, settings=None):
+    """run_campaign with the per-condition fits taken from a PLYFIT_BENCH_KEEP file of the same
+    scenario and seed (the fits are deterministic, so this equals refitting them) -- to judge a
+    change of the later stages (laws, joint fit) on the same fits in a quarter of the time."""
+    import pickle
+    import plyfit.campaign.run as run
+    with open(kept, "rb") as fh:
+        results, temps, _ = pickle.load(fh)
+    order = sorted(range(len(camp.conditions)), key=lambda i: camp.conditions[i].temperature_C)
+    assert [camp.conditions[i].temperature_C for i in order] == temps, (kept, temps)
+    full = [None] * len(order)
+    for i, r in zip(order, results):
+        full[i] = r
+    real = run._condition_stage
+    run._condition_stage = lambda *a, **k: list(full)
+    try:
+        return run_campaign(camp, settings=settings)
+    finally:
+        run._condition_stage = real
+
+
 def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settings=None) -> dict:
     """Generate and fit one campaign; the score of the study (module docstring)."""
     from plyfit.campaign.joint import energy_name
@@ -88,8 +121,22 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
     path = mcd.write_campaign(folder, seed=seed, plan=plan, fit_block=fit_block,
                               generator=independent_generator(scenario), name=f"bench {scenario} seed {seed}")
     t0 = time.perf_counter()
-    out = run_campaign(load_campaign(path), settings=settings)
+    camp = load_campaign(path)
+    replay = (Path(os.environ["PLYFIT_BENCH_REPLAY"]) / f"{scenario}_{seed}.pkl"
+              if os.environ.get("PLYFIT_BENCH_REPLAY") else None)
+    if replay is not None and replay.is_file():
+        out = _replayed(camp, replay, settings)
+    else:
+        out = run_campaign(camp, settings=settings)
     seconds = time.perf_counter() - t0
+    if os.environ.get("PLYFIT_BENCH_KEEP") and not (replay and replay.is_file()):   # per-condition fits, for later criteria
+        import pickle
+        keep = Path(os.environ["PLYFIT_BENCH_KEEP"])
+        keep.mkdir(parents=True, exist_ok=True)
+        with open(keep / f"{scenario}_{seed}.pkl", "wb") as fh:
+            pickle.dump(([out.condition_results[i] for i in out.series],
+                         [out.campaign.conditions[i].temperature_C for i in out.series],
+                         out.reference_temperature_C), fh)
     doc = campaign_document(out)
     laws = doc["laws"]
     names = [n for n in truth]
@@ -137,14 +184,15 @@ def _frac(rs, key, sub=None):
     return k, n
 
 
-def coverage(n_seeds: int, scenarios, results_path: Path) -> list[dict]:
+def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0) -> list[dict]:
+    """Seeds seed_offset + 1 .. seed_offset + n_seeds of every scenario (module docstring)."""
     from bench_fit import wilson
     rows = []
     if results_path.exists():
         rows = [json.loads(x) for x in results_path.read_text().splitlines() if x.strip()]
     done = {(r["scenario"], r["seed"]) for r in rows}
     for sc in scenarios:
-        for seed in range(1, n_seeds + 1):
+        for seed in range(seed_offset + 1, seed_offset + n_seeds + 1):
             if (sc, seed) in done:
                 continue
             tmp = Path(tempfile.mkdtemp(prefix="bench-campaign-"))
@@ -159,7 +207,7 @@ def coverage(n_seeds: int, scenarios, results_path: Path) -> list[dict]:
                   f"(statistical only: {'ok' if r['kinds_ok_before'] else 'BAD'})  E inside {r['E_inside']}  "
                   f"held-out/own " + ", ".join(f"{h['temperature_C']:g}: {h['ratio_to_own_fit']:.2f}" for h in r["held_out"])
                   + f"  ({r['seconds']:.0f} s)", flush=True)
-    rows = [r for r in rows if r["scenario"] in scenarios and r["seed"] <= n_seeds]
+    rows = [r for r in rows if r["scenario"] in scenarios and seed_offset < r["seed"] <= seed_offset + n_seeds]
     print("\nscenario   seeds  kinds right (total / stat. only)  E in joint 95 % (total / stat. part)")
     for sc in scenarios:
         rs = [r for r in rows if r["scenario"] == sc]
@@ -208,6 +256,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--coverage", type=int, default=0, help="seeds per scenario")
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
+    ap.add_argument("--seed-offset", type=int, default=0, help="seeds offset+1 .. offset+N (fresh draws)")
     ap.add_argument("--results", type=Path, default=ROOT / "benchmarks" / "results" / "campaign_coverage.jsonl")
     ap.add_argument("--speed", action="store_true")
     ap.add_argument("--workers", type=int, default=2)
@@ -215,7 +264,7 @@ def main() -> None:
     print(f"plyfit campaign benchmark; plan {PLAN}; {FIT.strip()}; cpu count {os.cpu_count()}", flush=True)
     if a.coverage:
         a.results.parent.mkdir(parents=True, exist_ok=True)
-        coverage(a.coverage, a.scenarios.split(","), a.results)
+        coverage(a.coverage, a.scenarios.split(","), a.results, a.seed_offset)
     if a.speed:
         speed(a.workers)
     if not (a.coverage or a.speed):
