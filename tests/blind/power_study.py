@@ -136,11 +136,50 @@ def summarise(path: Path) -> str:
         at = _size_at_80(shares)
         rng = ", ".join(f"{k} {lo:g}..{hi:g}" for k, (lo, hi) in SIZE_RANGES[eff].items())
         at_txt = "not reached" if at is None else ", ".join(f"{k} {v:.3g}" for k, v in size_at(eff, at).items())
+        if at is not None and at == SIZES[0]:
+            at_txt = "≤ " + at_txt   # already at the smallest size tried
         lines.append(f"| {eff} | {rng} | " + " | ".join(cells) + f" | {at_txt} |")
     lines.append("")
+    lines.extend(_misses_table(rows, clean))
     lines.append(f"{len(rows)} diagnoses; slowest {max(r['seconds'] for r in rows):.0f} s, "
                  f"median {sorted(r['seconds'] for r in rows)[len(rows) // 2]:.0f} s")
     return "\n".join(lines)
+
+
+def _misses_table(rows: list[dict], clean: list[dict]) -> list[str]:
+    """Per effect: the series whose baseline misfit is clearly above noise (baseline RMSE >= 1.3x
+    the median of the clean series of the same noise family: the issue's criterion) and how
+    many of them were right; and every miss by kind: nothing flagged (no_mismatch), flagged but
+    no effect accepted (unexplained), a wrong name, a not_identifiable without a name."""
+    med = {}
+    for fam in ("ar1", "ar2"):
+        xs = sorted(r["baseline_rmse_kPa"] for r in clean if r["noise"] == fam)
+        med[fam] = xs[len(xs) // 2] if xs else float("nan")
+    out = ["Misses by kind, and detection where the misfit is clearly above noise (baseline RMSE >= 1.3x "
+           "the clean median of the same noise family)", "",
+           "| effect | series | right | RMSE >= 1.3x: right | missed: no_mismatch | unexplained | wrong name | other |",
+           "|---|---|---|---|---|---|---|---|"]
+    for eff in CATALOGUE:
+        sel = [r for r in rows if r["effect"] == eff]
+        if not sel:
+            continue
+        big = [r for r in sel if r["baseline_rmse_kPa"] >= 1.3 * med[r["noise"]]]
+        miss = [r for r in sel if not r["ok"]]
+        kinds = {"no_mismatch": 0, "unexplained": 0, "wrong": 0, "other": 0}
+        for r in miss:
+            if r["verdict"] == "no_mismatch":
+                kinds["no_mismatch"] += 1
+            elif r["verdict"] == "unexplained" and not r["findings"]:
+                kinds["unexplained"] += 1
+            elif r["findings"]:
+                kinds["wrong"] += 1
+            else:
+                kinds["other"] += 1
+        out.append(f"| {eff} | {len(sel)} | {sum(r['ok'] for r in sel)} | "
+                   f"{sum(r['ok'] for r in big)}/{len(big)} | {kinds['no_mismatch']} | {kinds['unexplained']} | "
+                   f"{kinds['wrong']} | {kinds['other']} |")
+    out.append("")
+    return out
 
 
 def _size_at_80(shares) -> float | None:
