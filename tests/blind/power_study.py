@@ -38,9 +38,9 @@ SIZES = (0.1, 0.3, 0.5, 0.7, 0.9)
 N_SEEDS = 4
 
 
-def clean_specs() -> list[SeriesSpec]:
+def clean_specs(n: int = N_CLEAN) -> list[SeriesSpec]:
     out = []
-    for k in range(N_CLEAN):
+    for k in range(n):
         out.append(SeriesSpec(seed=1000 + k, noise=("ar1", "ar2")[k % 2], hx=("fibre_gap", "lognormal")[(k // 2) % 2],
                               pre_motion=(k // 4) % 2 == 0, material="C/LM-PAEK" if k % 4 == 3 else "C/PEEK"))
     return out
@@ -70,11 +70,12 @@ def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     return (max(0.0, c - h), min(1.0, c + h))
 
 
-def run(out: Path, workers: int, limit: int | None, tag: str | None = None, only: str | None = None) -> None:
+def run(out: Path, workers: int, limit: int | None, tag: str | None = None, only: str | None = None,
+        n_clean: int = N_CLEAN) -> None:
     done = set()
     if out.exists():
         done = {json.loads(line)["label"] for line in out.read_text().splitlines() if line.strip()}
-    jobs = [("clean", None, s) for s in clean_specs()] + effect_specs()
+    jobs = [("clean", None, s) for s in clean_specs(n_clean)] + effect_specs()
     if only:
         jobs = [j for j in jobs if j[0] in only.split(",")]
     n = 0
@@ -200,11 +201,13 @@ def main(argv=None) -> int:
     ap.add_argument("--summarise", default=None, help="print the tables of a results file and exit")
     ap.add_argument("--only", default=None, help="comma-separated: 'clean' and/or effect names (default all)")
     ap.add_argument("--tag", default=None, help="recorded in every line (e.g. the commit of the code)")
+    ap.add_argument("--clean", type=int, default=N_CLEAN,
+                    help=f"clean series for the false-alarm rate (default {N_CLEAN}; seeds 1000+)")
     a = ap.parse_args(argv)
     if a.summarise:
         print(summarise(Path(a.summarise)))
         return 0
-    run(Path(a.out), a.workers, a.limit, a.tag, a.only)
+    run(Path(a.out), a.workers, a.limit, a.tag, a.only, a.clean)
     print(summarise(Path(a.out)))
     return 0
 
