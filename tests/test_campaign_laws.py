@@ -7,8 +7,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from plyfit.campaign.laws import (Point, gls, log_se, pressure_trend, reference_temperature, regression,
-                                  select_laws)
+from plyfit.campaign.laws import (Point, gls_stacked, log_se, pressure_trend, reference_temperature,
+                                  regression, select_laws)
 from plyfit.physics.laws import TemperatureLaw, arrhenius_factor
 
 R = 8.314
@@ -62,9 +62,9 @@ def test_gls_with_independent_parameters_is_the_weighted_regression():
     temps = (360.0, 375.0, 390.0, 405.0)
     se = np.array([0.03, 0.08, 0.12, 0.05])
     thetas = [np.log([500, 0.7, 4.0, 2.0]) + rng.normal(0, se) for _ in temps]
-    W = [np.diag(1 / se ** 2)] * len(temps)
+    W = np.kron(np.eye(len(temps)), np.diag(1 / se ** 2))   # independent conditions
     xs = [1 / (t + 273.15) - 1 / 658.15 for t in temps]
-    g = gls(thetas, W, xs, slopes=[1, 2])
+    g = gls_stacked(np.concatenate(thetas), W, xs, 4, slopes=[1, 2])
     for j in (1, 2):
         pts = [Point(t, math.exp(th[j]), se[j]) for t, th in zip(temps, thetas)]
         ev = regression(pts, 385.0)
@@ -211,10 +211,37 @@ def test_collinear_pair_not_jointly_significant_is_made_constant():
     assert all(laws[n].kind == "constant" for n in NAMES), ev
 
 
+def _per_condition_gls(thetas, weights, xs, slopes):
+    """Reference: theta_c = alpha + beta x_c by GLS with the normal equations summed condition by
+    condition (what independent conditions mean), Birge-inflated standard errors."""
+    p, S = thetas[0].size, list(slopes)
+    k = p + len(S)
+    N, b, n_obs, blocks = np.zeros((k, k)), np.zeros(k), 0, []
+    for th, W, x in zip(thetas, weights, xs):
+        A = np.zeros((p, k))
+        A[:, :p] = np.eye(p)
+        for m, j in enumerate(S):
+            A[j, p + m] = x
+        N += A.T @ W @ A
+        b += A.T @ W @ th
+        n_obs += p
+        blocks.append((th, W, A))
+    cov = np.linalg.inv(N)
+    u = cov @ b
+    chi2 = sum(float((th - A @ u) @ W @ (th - A @ u)) for th, W, A in blocks)
+    dof = n_obs - k
+    infl = max(1.0, math.sqrt(chi2 / dof))
+    beta, beta_se = np.zeros(p), np.full(p, np.nan)
+    beta[S] = u[p:]
+    beta_se[S] = np.sqrt(np.diag(cov)[p:]) * infl
+    return {"alpha": u[:p], "alpha_se": np.sqrt(np.diag(cov)[:p]) * infl, "beta": beta, "beta_se": beta_se,
+            "chi2": chi2, "dof": dof}
+
+
 def test_stacked_gls_with_independent_conditions_is_the_per_condition_gls():
     """gls_stacked on a block-diagonal weight matrix (independent conditions) gives the
-    per-condition GLS of :func:`gls`: slopes, their standard errors and chi2."""
-    from plyfit.campaign.laws import gls_stacked
+    per-condition GLS written out by hand (normal equations summed over conditions): slopes,
+    their standard errors and chi2."""
     rng = np.random.default_rng(5)
     temps = (360.0, 380.0, 400.0, 420.0)
     xs = [1 / (t + 273.15) - 1 / 658.15 for t in temps]
@@ -226,7 +253,7 @@ def test_stacked_gls_with_independent_conditions_is_the_per_condition_gls():
     W = np.zeros((16, 16))
     for c, Wc in enumerate(Ws):
         W[4 * c:4 * c + 4, 4 * c:4 * c + 4] = Wc
-    g1 = gls(thetas, Ws, xs, slopes=[0, 2])
+    g1 = _per_condition_gls(thetas, Ws, xs, slopes=[0, 2])
     g2 = gls_stacked(np.concatenate(thetas), W, xs, 4, [0, 2])
     for k in ("alpha", "beta", "beta_se", "alpha_se"):
         assert np.allclose(np.nan_to_num(g1[k]), np.nan_to_num(g2[k]), rtol=1e-10, atol=1e-14), k

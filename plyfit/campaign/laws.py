@@ -279,12 +279,6 @@ def interlayer_deviations(res, names: Sequence[str]) -> tuple[np.ndarray, tuple]
     return (q_h / q) * d, key
 
 
-def interlayer_covariance(res, names: Sequence[str]) -> np.ndarray | None:
-    """S_h = d^T d / K of one condition (:func:`interlayer_deviations`), or None."""
-    got = interlayer_deviations(res, names)
-    return None if got is None else got[0].T @ got[0] / got[0].shape[0]
-
-
 def _statistical_block(res, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """theta = ln p of ``names``, its statistical covariance D R D and which entries carry
     information: R the correlation of the fit's sandwich covariance (identity where it is not
@@ -373,7 +367,10 @@ def law_design(x: float, names: Sequence[str], slopes: Sequence[int]) -> np.ndar
 
 def gls_stacked(theta: np.ndarray, W: np.ndarray, xs: Sequence[float], p: int, slopes: Sequence[int]) -> dict:
     """theta_c = alpha + beta x_c (beta_j free for j in ``slopes``) by GLS on the stacked
-    vector with the full weight matrix W (conditions may be correlated); keys as :func:`gls`."""
+    vector with the full weight matrix W (conditions may be correlated; independent conditions
+    give a block-diagonal W). Returns alpha, beta (full length, 0 where fixed), their standard
+    errors (Birge-inflated when the ratio exceeds 1), chi2, dof, the Birge ratio, the gain K
+    (u = K theta) and the slopes' covariance."""
     S = list(slopes)
     k = p + len(S)
     A = np.vstack([law_design(x, range(p), S) for x in xs])
@@ -446,47 +443,6 @@ def propagated_interlayer_covariance(results, temperatures_C, names: Sequence[st
     spec_names = list(names) + [energy_name(names[j]) for j in slopes]
     scale = np.array([1.0] * len(names) + [-R_GAS] * len(slopes))
     return spec_names, V * np.outer(scale, scale)
-
-
-def gls(thetas, weights, xs, slopes: Sequence[int]) -> dict:
-    """theta_c = alpha + beta x_c with beta_j free for j in ``slopes`` (0 otherwise), by GLS.
-
-    Returns alpha, beta (full length, 0 where fixed), their covariance (Birge-inflated when
-    the ratio exceeds 1), chi2, dof and the Birge ratio.
-    """
-    p = thetas[0].size
-    S = list(slopes)
-    k = p + len(S)
-    N = np.zeros((k, k))
-    b = np.zeros(k)
-    n_obs = 0
-    for th, W, x in zip(thetas, weights, xs):
-        A = np.zeros((p, k))
-        A[:, :p] = np.eye(p)
-        for m, j in enumerate(S):
-            A[j, p + m] = x
-        N += A.T @ W @ A
-        b += A.T @ W @ th
-        n_obs += int(np.count_nonzero(np.any(W != 0, axis=1)))
-    cov = np.linalg.pinv(N)
-    u = cov @ b
-    chi2 = 0.0
-    for th, W, x in zip(thetas, weights, xs):
-        beta = np.zeros(p)
-        beta[S] = u[p:]
-        r = th - u[:p] - beta * x
-        chi2 += float(r @ W @ r)
-    dof = n_obs - k
-    birge = math.sqrt(chi2 / dof) if dof > 0 else None
-    infl = max(1.0, birge) if birge is not None else 1.0
-    beta = np.zeros(p)
-    beta_se = np.full(p, np.nan)
-    beta[S] = u[p:]
-    beta_se[S] = np.sqrt(np.maximum(np.diag(cov)[p:], 0.0)) * infl
-    alpha_se = np.sqrt(np.maximum(np.diag(cov)[:p], 0.0)) * infl
-    determined = np.diag(N)[:p] > 0
-    return {"alpha": u[:p], "alpha_se": alpha_se, "beta": beta, "beta_se": beta_se, "chi2": chi2,
-            "dof": dof, "birge_ratio": birge, "determined": determined}
 
 
 def _slope_correlation(fitg: dict, S: Sequence[int], j: int, k: int) -> float:
