@@ -51,6 +51,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy import stats as _stats
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -134,14 +135,12 @@ def blind_fit(card, design: str, seed: int) -> dict:
     return rec
 
 
-def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """Wilson score 95 % interval of a proportion k/n (scipy's binomtest; (0, 1) for n = 0)."""
     if n == 0:
         return (0.0, 1.0)
-    ph = k / n
-    den = 1 + z * z / n
-    c = (ph + z * z / (2 * n)) / den
-    h = z * np.sqrt(ph * (1 - ph) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, c - h), min(1.0, c + h))
+    ci = _stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return (float(ci.low), float(ci.high))
 
 
 def blind_summary(records: list[dict], base: str = "iact") -> str:
