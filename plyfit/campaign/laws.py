@@ -21,7 +21,9 @@ interlayer parts are taken as independent (another specimen set, with its own h(
 temperature), although ``plyfit campaign`` refits them on the same realisations: treating
 them as joint over those realisations would cancel in the slopes every shift common to all
 temperatures, also the part that is each specimen set's own, and made the slopes
-overconfident on data whose specimens each had their own h(x) (:data:`SHARE_REALISATIONS`).
+overconfident on data whose specimens each had their own h(x) (tried and measured on the
+shipped synthetic sample campaign: the slope of a came out z = -13.8 and its joint E interval
+[83, 112] kJ/mol missed the true 50 kJ/mol).
 Their effect on the joint fit's unknowns is :func:`propagated_interlayer_covariance`.
 
 a and m trade off through Eq. (10), k_max = k_min + a V^m: within one condition only the
@@ -72,12 +74,6 @@ from ..physics.viscosity import KELVIN, R_GAS
 
 Z_CRITICAL = float(_stats.norm.ppf(0.975))   # 1.96: two-sided 5 % slope test
 CHI2_2DOF_5PCT = float(_stats.chi2.ppf(0.95, 2))   # 5.99: joint test of two slopes
-# The conditions' interlayer parts independent (False) or joint over shared realisations (True,
-# stacked_covariance): every condition's specimens have their own h(x), so the part of a
-# condition's h(x) error that is its own specimen set's does not cancel in the slopes. Measured
-# on the shipped synthetic sample campaign (every specimen its own h(x)): shared, the slope of
-# a came out z = -13.8 and its joint E interval [83, 112] kJ/mol missed the true 50 kJ/mol.
-SHARE_REALISATIONS = False
 # The pairs the joint rule applies to: k_min and a, which trade off through Eq. (10) whatever
 # the test plan. Not any correlated pair: G's slope can be as correlated with k_min's on a
 # plan with few rates, and then the pair is jointly significant through k_min alone and would
@@ -254,13 +250,12 @@ def pressure_trend(pressures_kPa: Sequence[float], points: Sequence[Point]) -> d
 
 # --- all parameters at once: generalised least squares and backward elimination ---------------
 
-def interlayer_deviations(res, names: Sequence[str]) -> tuple[np.ndarray, tuple] | None:
+def interlayer_deviations(res, names: Sequence[str]) -> np.ndarray | None:
     """The interlayer-bootstrap refits of one condition's fit (:mod:`plyfit.fit.bootstrap`) as
     deviations d_k = (q_h / q) (ln p_k - ln p_hat) of ``names`` (K x p; about the fit, as
     ``ci95_total``; q_h the Student-t 97.5 % quantile with K - 1 dof, q the fit's, so that
-    the diagonal of D R D + d^T d / K gives the half-widths of ``ci95_total``), and the key of
-    the realisations (how they were made, their seeds, which were used): conditions with the
-    same key were refitted on the same h(x) realisations. None without a usable bootstrap."""
+    the diagonal of D R D + d^T d / K gives the half-widths of ``ci95_total``). None without
+    a usable bootstrap."""
     boot = getattr(res, "bootstrap", None)
     if not boot or not all(n in res.free for n in names):
         return None
@@ -273,10 +268,7 @@ def interlayer_deviations(res, names: Sequence[str]) -> tuple[np.ndarray, tuple]
     d = np.array([[math.log(refits[k]["values"][n]) for n in names] for k in used]) - hat
     q = float(res.settings.get("t_quantile", Z_CRITICAL))
     q_h = float(_stats.t.ppf(0.975, len(used) - 1))
-    how = boot.get("realisations", {}) or {}
-    key = (how.get("method"), str(how.get("file")), tuple(how.get("seeds") or ()), how.get("seed"),
-           how.get("block_points"), tuple(used))
-    return (q_h / q) * d, key
+    return (q_h / q) * d
 
 
 def _statistical_block(res, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -303,20 +295,13 @@ def _statistical_block(res, names: Sequence[str]) -> tuple[np.ndarray, np.ndarra
     return theta, sig, ok
 
 
-def stacked_covariance(results, names: Sequence[str], total: bool = True,
-                       shared: bool = SHARE_REALISATIONS) -> dict:
+def stacked_covariance(results, names: Sequence[str], total: bool = True) -> dict:
     """All conditions' ln p stacked (C p), their total covariance and the interlayer part of it.
 
-    Sigma = blockdiag(statistical covariances) + S_h. S_h from the conditions' interlayer
-    bootstraps: when every condition was refitted on the *same* realisations (``plyfit
-    campaign`` runs them so: one base card, one seed), S_h = D^T D / K with D = [d_1 ... d_C]
-    the stacked deviations of realisation k in every condition -- the card's h(x) is the same
-    at every temperature, so the shift another h(x) causes is shared by all conditions and
-    cancels in the slopes except for the part that differs with temperature (law of total
-    variance over the realisation, jointly for all conditions). That holds only if the
-    specimens of all conditions shared one h(x); with ``shared`` False (the default,
-    :data:`SHARE_REALISATIONS`) and otherwise each condition's own d^T d / K, independent
-    between conditions. ``total`` False: S_h = 0.
+    Sigma = blockdiag(statistical covariances) + S_h, S_h = blockdiag(d_c^T d_c / K) from the
+    conditions' interlayer bootstraps (:func:`interlayer_deviations`), independent between
+    conditions: each temperature's specimens have their own h(x), so a shift common to the
+    realisations does not cancel in the slopes (module docstring). ``total`` False: S_h = 0.
     """
     blocks = [_statistical_block(r, names) for r in results]
     p, C = len(names), len(results)
@@ -326,21 +311,13 @@ def stacked_covariance(results, names: Sequence[str], total: bool = True,
     for c, b in enumerate(blocks):
         stat[c * p:(c + 1) * p, c * p:(c + 1) * p] = b[1]
     S_h = np.zeros_like(stat)
-    paired = False
     devs = [interlayer_deviations(r, names) for r in results] if total else [None] * C
-    if any(d is not None for d in devs):
-        keys = {d[1] for d in devs if d is not None}
-        if shared and all(d is not None for d in devs) and len(keys) == 1:
-            D = np.hstack([d[0] for d in devs])
-            S_h = D.T @ D / D.shape[0]
-            paired = True
-        else:
-            for c, d in enumerate(devs):
-                if d is not None:
-                    S_h[c * p:(c + 1) * p, c * p:(c + 1) * p] = d[0].T @ d[0] / d[0].shape[0]
+    for c, d in enumerate(devs):
+        if d is not None:
+            S_h[c * p:(c + 1) * p, c * p:(c + 1) * p] = d.T @ d / d.shape[0]
     mask = np.outer(ok, ok)
     return {"theta": theta, "sigma": np.where(mask, stat + S_h, 0.0), "interlayer": np.where(mask, S_h, 0.0),
-            "informative": ok, "p": p, "n_conditions": C, "paired": paired,
+            "informative": ok, "p": p, "n_conditions": C,
             "bootstrap": any(d is not None for d in devs)}
 
 
@@ -549,9 +526,7 @@ def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Seque
         ev = {"criterion": CRITERION, "chosen_by": "campaign file" if n in forced else "evidence",
               "n_conditions": len(results), "birge_ratio_final": fitg["birge_ratio"],
               "dof_final": fitg["dof"],
-              "covariance": ("statistical + interlayer bootstrap, shared between conditions (same h(x) "
-                             "realisations)" if st["paired"] else
-                             "statistical + interlayer bootstrap per condition" if st["bootstrap"] else
+              "covariance": ("statistical + interlayer bootstrap per condition" if st["bootstrap"] else
                              "statistical")}
         if n == "a" and v_pivot is not None:
             ev["tested_as"] = f"a_p = a V_p^m at the pivot velocity V_p = {v_pivot:.4g} mm/s"
