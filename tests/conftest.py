@@ -7,6 +7,20 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
 
+
+def grid_recordings(rates=(5.0, 25.0, 125.0), n_rep=2, travel=3.0):
+    """Constant-rate recordings with 240 samples to ``travel`` mm and zero force: the time and
+    displacement grids of a noise-free problem whose 'measured' curves a test sets itself."""
+    from plyfit.io.recording import Recording
+
+    out = []
+    for r in rates:
+        v = r / 60.0
+        for k in range(n_rep):
+            t = np.linspace(0.0, travel / v, 240)
+            out.append(Recording(t, v * t, np.zeros(t.size), r, source=f"V{r:g}_{k}"))
+    return out
+
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 

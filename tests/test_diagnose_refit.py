@@ -10,24 +10,15 @@ from plyfit.diagnose import refit, select
 from plyfit.diagnose.locate import Locator
 from plyfit.fit.grid import rate_groups
 from plyfit.fit.problem import FitProblem
-from plyfit.io.recording import Recording
+
+from conftest import grid_recordings
 
 FREE = ["G_Pa", "k_min_per_s", "a", "m"]
 
 
-def _recs(rates=(5.0, 25.0, 125.0), n_rep=2, travel=3.0):
-    out = []
-    for r in rates:
-        v = r / 60.0
-        for k in range(n_rep):
-            t = np.linspace(0.0, travel / v, 240)
-            out.append(Recording(t, v * t, np.zeros(t.size), r, source=f"V{r:g}_{k}"))
-    return out
-
-
 def _truth(card, effects, size, rates=(5.0, 25.0, 125.0)):
     """Context whose 'measured' curves are the model with ``effects`` at ``size`` (noise-free)."""
-    recs = _recs(rates)
+    recs = grid_recordings(rates)
     select._init_context(card, recs, 16, 120, FREE)
     base = select._base()
     truth = select.build_model(list(effects), size)
