@@ -172,16 +172,9 @@ def _write(path: Path, rec: Recording, card):
         "sliding_rate_mm_min": f"{rec.rate_mm_min:g}", "synthetic": "true"}), encoding="utf-8")
 
 
-@pytest.fixture(scope="module")
-def fit_dir(tmp_path_factory, ):
-    """SYNTHETIC: 25 (x2), 60, 125 (x2) mm/min, 4 mm, white + AR(1) noise, fitted by `plyfit fit`."""
-    import plyfit
-    from test_fit_synth import synthetic_recordings
-
-    card = plyfit.load_card(ROOT / "configs" / "c_peek.yaml")
-    tmp = tmp_path_factory.mktemp("design")
-    recs = synthetic_recordings(card, card.parameters, plan=((25.0, 2), (60.0, 1), (125.0, 2)),
-                                travel_mm=4.0, white_kPa=0.3, ar_kPa=0.8, seed=5)
+def _quick_fit(tmp: Path, recs, card) -> Path:
+    """Write ``recs`` as v1 files in ``tmp`` and fit them with the C/PEEK card (no multi-start,
+    profiles or leave-one-rate-out); the fit folder."""
     names = []
     for k, r in enumerate(recs):
         p = tmp / f"V{r.rate_mm_min:g}_{k}.csv"
@@ -192,6 +185,19 @@ def fit_dir(tmp_path_factory, ):
                "--no-profiles", "--no-loro", "-q"])
     assert rc == 0
     return out
+
+
+@pytest.fixture(scope="module")
+def fit_dir(tmp_path_factory, ):
+    """SYNTHETIC: 25 (x2), 60, 125 (x2) mm/min, 4 mm, white + AR(1) noise, fitted by `plyfit fit`."""
+    import plyfit
+    from test_fit_synth import synthetic_recordings
+
+    card = plyfit.load_card(ROOT / "configs" / "c_peek.yaml")
+    tmp = tmp_path_factory.mktemp("design")
+    recs = synthetic_recordings(card, card.parameters, plan=((25.0, 2), (60.0, 1), (125.0, 2)),
+                                travel_mm=4.0, white_kPa=0.3, ar_kPa=0.8, seed=5)
+    return _quick_fit(tmp, recs, card)
 
 
 GRID = ["--rates", "10,50,250", "--travel", "4,12", "--replicates", "1,3"]
@@ -361,17 +367,9 @@ def lone_fit_dir(tmp_path_factory):
     recs = synthetic_recordings(card, card.parameters, plan=((25.0, 2), (125.0, 2), (500.0, 1)),
                                 travel_mm=4.0, white_kPa=0.3, ar_kPa=0.5, seed=9)
     rng = np.random.default_rng(17)
-    names = []
-    for k, r in enumerate(recs):
+    for r in recs:
         r.shear_stress_kPa = r.shear_stress_kPa * (1.0 + 0.03 * rng.standard_normal())
-        p = tmp / f"V{r.rate_mm_min:g}_{k}.csv"
-        _write(p, r, card)
-        names.append(str(p))
-    out = tmp / "fit"
-    rc = main(["fit", str(ROOT / "configs" / "c_peek.yaml"), *names, "--out", str(out), "--starts", "0",
-               "--no-profiles", "--no-loro", "-q"])
-    assert rc == 0
-    return out
+    return _quick_fit(tmp, recs, card)
 
 
 def test_prediction_carries_the_fits_level_term_for_a_lone_specimen(lone_fit_dir):
