@@ -63,11 +63,11 @@ int main(int argc, char **argv)
 """
 
 
-def build(model, folder: Path) -> Path:
+def build(model, folder: Path, extra_flags=()) -> Path:
     c_target.write(model, folder)
     (folder / "driver.c").write_text(DRIVER)
     exe = folder / "driver"
-    res = subprocess.run([CC, *CFLAGS, "-o", str(exe), str(folder / "driver.c"),
+    res = subprocess.run([CC, *CFLAGS, *extra_flags, "-o", str(exe), str(folder / "driver.c"),
                           str(folder / "plyfit_law.c"), "-lm"], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     return exe
@@ -125,11 +125,12 @@ def test_contract_and_generated_constants(exported):
     source = (folder / "plyfit_law.c").read_text()
     assert "C/PEEK (Cetex TC1200) at 385 C" in source and "No normal-pressure dependence" in source
     assert "malloc" not in source
-    # no global mutable state: every file-scope declaration is a const table or a function
+    # no global mutable state: every file-scope declaration is a const table, a function or a
+    # type (typedef declares no object)
     file_scope = [ln for ln in source.splitlines() if ln[:1].isalpha()]
     assert len(file_scope) > 20
     for line in file_scope:
-        assert line.startswith("static const ") or "(" in line.split("=")[0], line
+        assert line.startswith(("static const ", "typedef ")) or "(" in line.split("=")[0], line
 
 
 def test_the_kernel_is_the_law_on_every_verification_history(exported):
@@ -141,6 +142,35 @@ def test_the_kernel_is_the_law_on_every_verification_history(exported):
         peak = sup.peak_of(ref)
         assert np.max(np.abs(c_out - ref)) <= 1e-9 * peak, case.name          # spec: 0.5 %
         assert np.allclose(c_state, ref_state, rtol=1e-9, atol=1e-9 * max(1.0, peak)), case.name
+
+
+@pytest.mark.parametrize("flags, segments", [(["-DPLYFIT_LAW_SCALAR"], 10), ([], 7),
+                                             (["-O3", "-march=native"], 10)],
+                         ids=["scalar", "padded-lanes", "native"])
+def test_every_build_of_the_kernel_is_the_law(peek, tmp_path, flags, segments):
+    """The scalar build (libm), segments that do not fill the last vector, and the machine's
+    own instruction set: each is the law to rounding on the verification set."""
+    if "-march=native" in flags:
+        probe = subprocess.run([CC, "-march=native", "-x", "c", "-c", "-o", "/dev/null", "-"],
+                               input="int x;", capture_output=True, text=True)
+        if probe.returncode != 0:
+            pytest.skip("the compiler does not take -march=native here")
+    model = ExportModel.build(peek, reduce_order(peek, segments=segments))
+    exe = build(model, tmp_path, flags)
+    cases = sup.standard_cases()
+    _, results = run(exe, cases, tmp_path)
+    law = Law(model.constants)
+    for case, (c_out, _), (ref, _) in zip(cases, results, sup.law_run_all(law, cases)):
+        assert np.max(np.abs(c_out - ref)) <= 1e-9 * sup.peak_of(ref), (flags, case.name)
+
+
+def test_a_single_segment_kernel_is_the_law(peek, tmp_path):
+    model = ExportModel.build(peek, reduce_order(peek, segments=1))
+    exe = build(model, tmp_path)
+    cases = [sup.constant(125.0, 1.0, 1e-3), sup.reversal(1e-3), sup.turn_90(1e-3)]
+    _, results = run(exe, cases, tmp_path)
+    for case, (c_out, _), (ref, _) in zip(cases, results, sup.law_run_all(Law(model.constants), cases)):
+        assert np.max(np.abs(c_out - ref)) <= 1e-9 * sup.peak_of(ref), case.name
 
 
 def test_the_kernel_reproduces_simulate_where_the_increments_resolve_the_history(exported, peek):
