@@ -8,8 +8,10 @@
 What it measures, with the C/PEEK card (configs/c_peek.yaml) compressed to N adaptive segments:
 
 1. The C kernel (plyfit export --format c), compiled with ``cc -std=c99 -O2`` (the flags of the
-   test, no -march, no fast-math) and with ``-O3 -march=native`` (what a user building for
-   their own machine would use), called once per point and increment as a host would: P = 1000
+   test, no -march, no fast-math: SSE2, two lanes), with ``-std=c99 -O3 -march=native`` (the
+   machine's vector width: four lanes with AVX) and with ``-O3 -march=native`` in GCC's default
+   GNU dialect, which also fuses a * b + c into one instruction where the machine has FMA (ISO
+   -std=c99 does not: -ffp-contract=off), called once per point and increment as a host would: P = 1000
    points, each first slid 0.5 s at 125 mm/min with dt = 1e-3 s (past the peak: the kinetics of
    the thin segments run, the thick ones are still loading), then timed over increments of
    dt = 1e-6 s (explicit) and dt = 1e-3 s (implicit) at 125 mm/min +- 1 %. CPU time of the
@@ -94,7 +96,9 @@ int main(void)
 """
 
 
-C_FLAGS = (("-O2", ["-std=c99", "-O2"]), ("-O3 -march=native", ["-std=c99", "-O3", "-march=native"]))
+C_FLAGS = (("-std=c99 -O2", ["-std=c99", "-O2"]),
+           ("-std=c99 -O3 -march=native", ["-std=c99", "-O3", "-march=native"]),
+           ("-O3 -march=native", ["-O3", "-march=native"]))
 
 LIBM_C = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -164,7 +168,7 @@ def bench_c(card, segments, repeats, points=1000):
                                          capture_output=True, text=True, check=True).stdout.split()
                     per = float(out[0])
                     rows.append((n, label, dt, per))
-                    print(f"C kernel   N = {n:3d}  cc -std=c99 {label:17s} dt = {dt:g} s: {per * 1e9:8.1f} ns "
+                    print(f"C kernel   N = {n:3d}  cc {label:27s} dt = {dt:g} s: {per * 1e9:8.1f} ns "
                           f"per point-update, {1.0 / per:10.3g} point-updates/s", flush=True)
     return rows
 
