@@ -254,7 +254,9 @@ class Law:
     def traction_1d(self, state) -> np.ndarray:
         """The current 1D shear stress of a state without advancing it [Pa]."""
         tau_x = self.view(state)["tau_x_Pa"]
-        return self._w @ tau_x + self.constants.tau_y_Pa * state[0]
+        out = np.empty(state.shape[1])
+        _weighted_sum(self, state, 0, out)
+        return out
 
 
 CHUNK_ELEMENTS = 32768   # points x segments per pass: the work arrays stay in cache
@@ -289,21 +291,37 @@ def _advance(law: Law, s: np.ndarray, dt_s, dx, dy, temperature_C):
     a_t = None
     if c.has_temperature_shift and temperature_C is not None:
         a_t = np.broadcast_to(c.shift_factor(temperature_C), (n_pts,))
-    if moving:
-        width = max(1, CHUNK_ELEMENTS // c.n_segments)
-        work = law._workspace(min(width, n_pts))
-        for i0 in range(0, n_pts, width):
-            i1 = min(i0 + width, n_pts)
-            _advance_chunk(law, work, s[:, i0:i1], dt if isinstance(dt, float) else dt[i0:i1],
+    n = c.n_segments
+    out_x = np.empty(n_pts)
+    out_y = None if dy is None else np.empty(n_pts)
+    width = max(1, CHUNK_ELEMENTS // n)
+    work = law._workspace(min(width, n_pts)) if moving else None
+    for i0 in range(0, n_pts, width):
+        i1 = min(i0 + width, n_pts)
+        sc = s[:, i0:i1]
+        if moving:
+            _advance_chunk(law, work, sc, dt if isinstance(dt, float) else dt[i0:i1],
                            dx[i0:i1], None if dy is None else dy[i0:i1],
                            None if a_t is None else a_t[i0:i1])
-    if frozen is not None:
-        s[:, frozen] = kept
-    n = c.n_segments
-    sx = law._w @ s[HEADER:HEADER + n] + c.tau_y_Pa * s[0]
-    if dy is None:
-        return sx, None
-    return sx, law._w @ s[HEADER + n:HEADER + 2 * n] + c.tau_y_Pa * s[1]
+            if frozen is not None:                                 # dt = 0: as they were
+                lo, hi = np.searchsorted(frozen, (i0, i1))
+                sc[:, frozen[lo:hi] - i0] = kept[:, lo:hi]
+        _weighted_sum(law, sc, 0, out_x[i0:i1])
+        if out_y is not None:
+            _weighted_sum(law, sc, 1, out_y[i0:i1])
+    return out_x, out_y
+
+
+def _weighted_sum(law: Law, s: np.ndarray, axis: int, out: np.ndarray) -> None:
+    """out = sum_j w_j tau_axis,j + tau_y e_axis (Eqs. 2, 5) for the state columns ``s``.
+
+    einsum's own loop, not a BLAS call: over 1e5 points OpenBLAS would run the product in
+    threads that then spin-wait and take the second core (measured: twice the CPU time of
+    the whole step at N = 10).
+    """
+    n = law.n_segments
+    np.einsum("j,jk->k", law._w, s[HEADER + axis * n:HEADER + (axis + 1) * n], out=out)
+    out += law.constants.tau_y_Pa * s[axis]
 
 
 def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
