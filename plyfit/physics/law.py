@@ -363,7 +363,7 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
         eta0, gdot_c = c.eta0_Pa_s * a_t, c.gdot_c_per_s / a_t
 
     # 2. kinetics: b2 = Z^s at the step midpoint, mask2 = segments before their slip onset.
-    _kinetics(c, s, b, mask2, dt, dk, hr)
+    any_pending = _kinetics(c, s, b, mask2, dt, dk, hr)
 
     # 3. White-Metzner, Eq. (4): b3 = gdot_t, b4 = (c_eta gdot_t)^(1-n) = exp((1-n) log ..).
     np.multiply(law._inv_h, speed * 1e-3, out=b3)                # gdot_n
@@ -379,7 +379,7 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
     b4 += 1.0                                                    # eta = eta0 / b4, Eq. (11)
     b3 *= eta0; b3 /= b4                                         # eta gdot_t
     b4 *= -dt * c.G_Pa / eta0; np.exp(b4, out=b4)                # decay exp(-dt G / eta)
-    pending = None if c.slip_onset == "immediate" or not mask2.any() else np.flatnonzero(mask2.any(axis=1))
+    pending = np.flatnonzero(mask2.any(axis=1)) if any_pending else None
     if dy is None:
         if pending is not None:
             b5 = np.abs(tx[pending])                             # |tau| before
@@ -400,37 +400,140 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
     dtp[...] = dt
 
 
-def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk, hr) -> None:
+# Remainder of the Taylor polynomial of order K of exp(A t) below 2^-57 (||Z|| <= 1) while
+# ||A t||_inf = (k_sum + k_d) t <= x_K, with x^(K+1)/(K+1)! e^x <= 2^-57: the polynomial is
+# then the exact step to rounding. Explicit increments (dt ~ 1e-6 s) take it almost always.
+TAYLOR_BOUNDS = tuple((k, 0.99 * (math.factorial(k + 1) * 2.0 ** -57) ** (1.0 / (k + 1)))
+                      for k in (2, 3, 4))
+
+
+def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk, hr):
     """Eqs. (6)-(7) over one increment, in place on the state ``s``; leaves Z^s at the step
     midpoint in ``b[1]`` and the segments whose kinetics have not started in ``mask2``.
+    Returns whether any segment has not started.
 
     1 - Z^a extrapolated to the step midpoint (ratio ``hr`` = dt/(2 dt_prev), capped); rates of
     Eq. (7) frozen there (k_d + k_e = k_min + k_max, k_c = k_d; ``dk`` = k_max - k_min from
-    Eq. 10); Eq. (6) solved exactly over the kinetic time t = dt + credit of the segments whose
-    kinetics run: with A = [[-k_d, k_e], [k_d, -(k_e + k_c)]], eigenvalues mu1 >= mu2
-    (mu1 - mu2 = disc = sqrt(k_e (k_e + 4 k_d)) without cancellation), Sylvester's formula
-    gives exp(A t) = q I + p A with p = e^{mu1 t} t g(disc t), g(x) = (1 - e^{-x})/x (no
-    overflow or cancellation for any x), q = e^{mu1 t} - mu1 p. Stable for any k t.
+    Eq. 10); Eq. (6) solved over the kinetic time t = dt + credit of the segments whose
+    kinetics run (0 for the others: the step is the identity). The chunk's largest ||A t||
+    picks the way, the same numbers to rounding: the Taylor polynomial
+    (:func:`_kinetic_taylor`) for small arguments, else Sylvester's formula
+    (:func:`_kinetic_exact`). Rows of segments that all have not started are skipped.
     """
     n = c.n_segments
-    b1, b2, b3, b4, b5, b6, b7, b8 = b
     ya, zd = s[HEADER + 2 * n:HEADER + 3 * n], s[HEADER + 3 * n:HEADER + 4 * n]
     yp, on = s[HEADER + 4 * n:HEADER + 5 * n], s[HEADER + 5 * n:HEADER + 6 * n]
+    r0, r1, mixed, credit, any_pending = 0, n, False, 0.0, False
+    if c.slip_onset != "immediate":
+        np.less_equal(on, 0.0, out=mask2)                        # tau_c2 not reached yet
+        credit = max(float(on.max()) - 1.0, 0.0)
+        rows_pending = mask2.any(axis=1)
+        any_pending = bool(rows_pending.any())
+        if any_pending:
+            running = np.flatnonzero(~mask2.all(axis=1))         # rows with a running segment
+            r0, r1 = (int(running[0]), int(running[-1]) + 1) if running.size else (0, 0)
+            mixed = bool(rows_pending[r0:r1].any())
+            for lo, hi in ((0, r0), (r1, n)):                    # identity: nothing runs there
+                if hi > lo:
+                    np.subtract(ya[lo:hi], zd[lo:hi], out=b[1][lo:hi])
+                    yp[lo:hi] = ya[lo:hi]
+    if r1 > r0:
+        rows = slice(r0, r1)
+        part = [w[rows] for w in b]
+        x_max = (3.0 * c.k_min_per_s + 2.0 * float(np.max(dk))) * (float(np.max(dt)) + credit)
+        order = next((k for k, x in TAYLOR_BOUNDS if x_max <= x), None)
+        args = (c, ya[rows], zd[rows], yp[rows], on[rows], part, mask2[rows] if mixed else None, dt, dk, hr)
+        if order is None:
+            _kinetic_exact(*args)
+        else:
+            _kinetic_taylor(*args, order=order, scalar_t=credit == 0.0 and not mixed and isinstance(dt, float))
+    return any_pending
+
+
+def _midpoint_rates(c: LawConstants, ya, yp, out, hr, dk, kmin) -> None:
+    """out = k_d at the step midpoint: k_min + (k_max - k_min)(1 - Z^a) there, Eq. (7)."""
+    np.subtract(ya, yp, out=out); out *= hr; out += ya; np.clip(out, 0.0, 1.0, out=out)
+    out *= dk; out += kmin
+
+
+def _kinetic_time(c: LawConstants, on, out, pending, dt) -> None:
+    """out = kinetic time of each segment: dt + the crossing credit where it runs, else 0."""
+    if c.slip_onset == "immediate":
+        out[...] = dt
+        return
+    np.subtract(on, 1.0, out=out); out += dt
+    if pending is not None:
+        np.copyto(out, 0.0, where=pending)
+
+
+def _kinetic_taylor(c, ya, zd, yp, on, b, pending, dt, dk, hr, *, order, scalar_t) -> None:
+    """exp(A t) Z by its Taylor polynomial of ``order`` (2 to 4), A = [[-k_d, k_e], [k_d, -k_sum]].
+
+    With B = A t, sigma = -trace B = (k_sum + k_d) t and delta = det B = (k_d t)^2, Cayley-
+    Hamilton gives B^2 = -sigma B - delta I, so exp(B) = q I + p' B with polynomials in sigma and
+    delta (up to 4th order: p' = 1 - sigma/2 + (sigma^2 - delta)/6 - sigma (sigma^2 - 2 delta)/24,
+    q - 1 = -delta/2 + sigma delta/6 - delta (sigma^2 - delta)/24). The step is then
+    Z' = Z + (q - 1) Z + p' B Z without exp, expm1, sqrt or a division.
+    """
+    b1, b2, b3, b4, b5, b6, b7, b8 = b
+    kmin = c.k_min_per_s
+    if scalar_t:                                  # every segment runs for dt: t folds into the rates
+        _midpoint_rates(c, ya, yp, b1, hr, dk * dt, kmin * dt)   # k_d t
+        kst = (2.0 * kmin + dk) * dt                             # k_sum t per point
+    else:
+        _midpoint_rates(c, ya, yp, b1, hr, dk, kmin)
+        _kinetic_time(c, on, b5, pending, dt)
+        b1 *= b5                                                 # k_d t
+        np.multiply(b5, 2.0 * kmin + dk, out=b8)
+        kst = b8                                                 # k_sum t
+    np.add(b1, kst, out=b6)                                      # sigma
+    np.multiply(b1, b1, out=b7)                                  # delta
+    if order == 2:
+        b7 *= -0.5                                               # q - 1
+        b6 *= -0.5; b6 += 1.0                                    # p'
+    elif order == 3:
+        np.multiply(b6, 1.0 / 6.0, out=b3); b3 -= 0.5            # v = sigma/6 - 1/2
+        b6 *= b3; b6 += 1.0                                      # 1 + sigma v
+        b3 *= b7                                                 # q - 1 = delta v
+        b7 *= 1.0 / 6.0; b6 -= b7                                # p' = 1 + sigma v - delta/6
+        b7, b3 = b3, b7
+    else:
+        np.multiply(b6, -1.0 / 24.0, out=b3); b3 += 1.0 / 6.0
+        b3 *= b6; b3 -= 0.5                                      # v = -1/2 + sigma/6 - sigma^2/24
+        np.multiply(b6, 1.0 / 12.0, out=b4); b4 -= 1.0 / 6.0; b4 *= b7   # delta (sigma/12 - 1/6)
+        b6 *= b3; b6 += 1.0; b6 += b4                            # p' = 1 + sigma v + delta (..)
+        np.multiply(b7, 1.0 / 24.0, out=b4); b4 += b3; b7 *= b4  # q - 1 = delta (v + delta/24)
+    # B Z = (k_e t Z^d - k_d t Z^a, k_d t Z^a - k_sum t Z^d); b6 = p', b7 = q - 1
+    np.subtract(kst, b1, out=b3)                                 # k_e t
+    np.subtract(1.0, ya, out=b4)                                 # Z^a
+    b1 *= b4                                                     # k_d t Z^a
+    b3 *= zd; b3 -= b1                                           # (B Z)_a
+    np.multiply(zd, kst, out=b5); np.subtract(b1, b5, out=b5)    # (B Z)_d
+    b4 *= b7; b3 *= b6; b4 += b3                                 # Z^a' - Z^a
+    b5 *= b6; b7 *= zd; b7 += b5                                 # Z^d' - Z^d
+    np.subtract(ya, zd, out=b2)                                  # Z^s at the start (half below)
+    yp[...] = ya
+    ya -= b4; np.clip(ya, 0.0, 1.0, out=ya)                      # 1 - Z^a'
+    zd += b7; np.clip(zd, 0.0, ya, out=zd)                       # 0 <= Z^d' <= 1 - Z^a'
+    b2 += ya; b2 -= zd; b2 *= 0.5                                # Z^s at the midpoint
+
+
+def _kinetic_exact(c, ya, zd, yp, on, b, pending, dt, dk, hr) -> None:
+    """exp(A t) Z by Sylvester's formula, stable for any k t.
+
+    With A = [[-k_d, k_e], [k_d, -(k_e + k_c)]], eigenvalues mu1 >= mu2 (mu1 - mu2 = disc =
+    sqrt(k_e (k_e + 4 k_d)) without cancellation), exp(A t) = q I + p A with
+    p = e^{mu1 t} t g(disc t), g(x) = (1 - e^{-x})/x (no overflow or cancellation for any x),
+    q = e^{mu1 t} - mu1 p.
+    """
+    b1, b2, b3, b4, b5, b6, b7, b8 = b
     kmin = c.k_min_per_s
     ksum = 2.0 * kmin + dk                         # k_d + k_e = k_min + k_max
     # b1 = k_d (from 1 - Z^a at the midpoint), b3 = k_e, b4 = disc, b5 = t.
-    np.subtract(ya, yp, out=b1); b1 *= hr; b1 += ya; np.clip(b1, 0.0, 1.0, out=b1)
-    b1 *= dk; b1 += kmin                                         # k_d
+    _midpoint_rates(c, ya, yp, b1, hr, dk, kmin)
     np.subtract(ksum, b1, out=b3)                                # k_e
     np.multiply(b1, 3.0, out=b4); b4 += ksum; b4 *= b3; np.sqrt(b4, out=b4)
-    # b5 = kinetic time: dt + credit where the kinetics run, else 0
-    if c.slip_onset == "immediate":
-        b5[...] = dt
-    else:
-        np.less_equal(on, 0.0, out=mask2)                        # tau_c2 not reached yet
-        np.subtract(on, 1.0, out=b5); b5 += dt
-        if mask2.any():
-            np.copyto(b5, 0.0, where=mask2)
+    _kinetic_time(c, on, b5, pending, dt)
     # b7 = mu1 t = -2 k_d k_c t/(tr + disc), tr = k_d + k_e + k_c = ksum + k_d
     np.add(b1, ksum, out=b6); b6 += b4; np.maximum(b6, 1e-300, out=b6)
     np.multiply(b1, -2.0, out=b7); b7 *= b1; b7 *= b5; b7 /= b6
@@ -451,7 +554,7 @@ def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk
     np.multiply(zd, ksum, out=b6); np.subtract(b1, b6, out=b6); b6 *= b5
     zd *= b7; zd += b6                                           # Z^d'
     np.subtract(1.0, b4, out=ya); np.clip(ya, 0.0, 1.0, out=ya)  # 1 - Z^a'
-    np.maximum(zd, 0.0, out=zd); np.minimum(zd, ya, out=zd)      # 0 <= Z^d' <= 1 - Z^a'
+    np.clip(zd, 0.0, ya, out=zd)                                 # 0 <= Z^d' <= 1 - Z^a'
     b2 += ya; b2 -= zd; b2 *= 0.5                                # Z^s at the midpoint
 
 
