@@ -185,6 +185,7 @@ class Law:
     def __post_init__(self):
         c = self.constants
         self._inv_h = (1.0 / np.asarray(c.h_m))[:, None]     # (N, 1) [1/m]
+        self._half_inv_h = 0.5 * self._inv_h
         self._w = np.asarray(c.weight)                         # (N,)
 
     @classmethod
@@ -356,19 +357,23 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
         np.copyto(ex, vx * inv, where=moving)
         np.copyto(ey, vy * inv, where=moving)
     dk = c.a * speed ** c.m                        # k_max - k_min
-    hr = 0.5 * np.minimum(dt, dtp) / np.maximum(dtp, 1e-300)
+    if isinstance(dt, float) and dtp[0] == dt and np.all(dtp == dt):
+        hr = 0.5                                   # the usual constant step: one number
+    else:
+        hr = 0.5 * np.minimum(dt, dtp) / np.maximum(dtp, 1e-300)
     if a_t is None:
         eta0, gdot_c = c.eta0_Pa_s, c.gdot_c_per_s
     else:
         eta0, gdot_c = c.eta0_Pa_s * a_t, c.gdot_c_per_s / a_t
 
-    # 2. kinetics: b2 = Z^s at the step midpoint, mask2 = segments before their slip onset.
-    any_pending = _kinetics(c, s, b, mask2, dt, dk, hr)
+    # 2. kinetics: b2 = 2 Z^s at the step midpoint, mask2 = segments before their slip onset.
+    any_pending, credit = _kinetics(c, s, b, mask2, dt, dk, hr)
 
     # 3. White-Metzner, Eq. (4): b3 = gdot_t, b4 = (c_eta gdot_t)^(1-n) = exp((1-n) log ..).
-    np.multiply(law._inv_h, speed * 1e-3, out=b3)                # gdot_n
-    np.subtract(b3, gdot_c, out=b4); np.maximum(b4, 0.0, out=b4)
-    b4 *= b2; b3 -= b4                                           # Eq. (1) with Eq. (8)
+    gn0 = speed * 1e-3
+    np.multiply(law._half_inv_h, gn0, out=b4)                    # gdot_n/2 (scaling by 2 is exact)
+    b4 -= 0.5 * gdot_c; np.maximum(b4, 0.0, out=b4); b4 *= b2    # Z^s max(0, gdot_n - gdot_c)
+    np.multiply(law._inv_h, gn0, out=b3); b3 -= b4               # gdot_t, Eq. (1) with Eq. (8)
     if c.n < 1.0:                                                # exp and log cost less than power
         with np.errstate(divide="ignore"):                       # log 0 = -inf: eta(0) = eta0
             np.log(b3, out=b4)
@@ -377,26 +382,29 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
     else:
         np.multiply(b3, eta0 / c.tau_star_Pa, out=b4); np.power(b4, 1.0 - c.n, out=b4)
     b4 += 1.0                                                    # eta = eta0 / b4, Eq. (11)
-    b3 *= eta0; b3 /= b4                                         # eta gdot_t
+    if dy is None:                                               # b6 = eta gdot_t e
+        np.multiply(b3, eta0 * ex, out=b6); b6 /= b4             # (eta0 e = +-eta0 exactly)
+    else:
+        b3 /= b4                                                 # eta gdot_t / eta0
     b4 *= -dt * c.G_Pa / eta0; np.exp(b4, out=b4)                # decay exp(-dt G / eta)
     pending = np.flatnonzero(mask2.any(axis=1)) if any_pending else None
     if dy is None:
         if pending is not None:
             b5 = np.abs(tx[pending])                             # |tau| before
-        np.multiply(b3, ex, out=b6); np.subtract(tx, b6, out=b7); b7 *= b4; np.add(b6, b7, out=tx)
+        np.subtract(tx, b6, out=b7); b7 *= b4; np.add(b6, b7, out=tx)
         if pending is not None:
             b6 = np.abs(tx[pending])                             # |tau| after
     else:
         if pending is not None:
             b5 = np.hypot(tx[pending], ty[pending])
-        np.multiply(b3, ex, out=b6); np.subtract(tx, b6, out=b7); b7 *= b4; np.add(b6, b7, out=tx)
-        np.multiply(b3, ey, out=b6); np.subtract(ty, b6, out=b7); b7 *= b4; np.add(b6, b7, out=ty)
+        np.multiply(b3, eta0 * ex, out=b6); np.subtract(tx, b6, out=b7); b7 *= b4; np.add(b6, b7, out=tx)
+        np.multiply(b3, eta0 * ey, out=b6); np.subtract(ty, b6, out=b7); b7 *= b4; np.add(b6, b7, out=ty)
         if pending is not None:
             b6 = np.hypot(tx[pending], ty[pending])
 
     # 4. slip onset (b5, b6: |tau| before and after, rows ``pending``)
     if c.slip_onset != "immediate":
-        _slip_onset(c, s, pending, mask2, b5, b6, dt)
+        _slip_onset(c, s, pending, mask2, b5, b6, dt, credit)
     dtp[...] = dt
 
 
@@ -409,8 +417,8 @@ TAYLOR_BOUNDS = tuple((k, 0.99 * (math.factorial(k + 1) * 2.0 ** -57) ** (1.0 / 
 
 def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk, hr):
     """Eqs. (6)-(7) over one increment, in place on the state ``s``; leaves Z^s at the step
-    midpoint in ``b[1]`` and the segments whose kinetics have not started in ``mask2``.
-    Returns whether any segment has not started.
+    midpoint times 2 in ``b[1]`` and the segments whose kinetics have not started in ``mask2``.
+    Returns whether any segment has not started, and the largest credit [s].
 
     1 - Z^a extrapolated to the step midpoint (ratio ``hr`` = dt/(2 dt_prev), capped); rates of
     Eq. (7) frozen there (k_d + k_e = k_min + k_max, k_c = k_d; ``dk`` = k_max - k_min from
@@ -436,6 +444,7 @@ def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk
             for lo, hi in ((0, r0), (r1, n)):                    # identity: nothing runs there
                 if hi > lo:
                     np.subtract(ya[lo:hi], zd[lo:hi], out=b[1][lo:hi])
+                    b[1][lo:hi] *= 2.0
                     yp[lo:hi] = ya[lo:hi]
     if r1 > r0:
         rows = slice(r0, r1)
@@ -447,7 +456,7 @@ def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk
             _kinetic_exact(*args)
         else:
             _kinetic_taylor(*args, order=order, scalar_t=credit == 0.0 and not mixed and isinstance(dt, float))
-    return any_pending
+    return any_pending, credit
 
 
 def _midpoint_rates(c: LawConstants, ya, yp, out, hr, dk, kmin) -> None:
@@ -466,56 +475,60 @@ def _kinetic_time(c: LawConstants, on, out, pending, dt) -> None:
         np.copyto(out, 0.0, where=pending)
 
 
+def _taylor_coefficients(s, order):
+    """p' = sum_i P_i u^i and q - 1 = u^2 sum_i Q_i u^i, for exp(B) = q I + p' B (:func:`_kinetic_taylor`).
+
+    ``s`` = k_sum t (per point, or per segment and point), u = k_d t. From sigma = s + u and
+    delta = u^2 in p' = 1 - sigma/2 + (sigma^2 - delta)/6 - sigma (sigma^2 - 2 delta)/24 and
+    q - 1 = -delta/2 + sigma delta/6 - delta (sigma^2 - delta)/24, truncated at ``order``.
+    """
+    if order == 2:
+        return (1.0 - 0.5 * s, -0.5), (-0.5,)
+    if order == 3:
+        return (1.0 + s * (s / 6.0 - 0.5), s / 3.0 - 0.5), (s / 6.0 - 0.5, 1.0 / 6.0)
+    return ((1.0 + s * (-0.5 + s * (1.0 / 6.0 - s / 24.0)), -0.5 + s * (1.0 / 3.0 - s / 8.0), -s / 24.0, 1.0 / 24.0),
+            (-0.5 + s * (1.0 / 6.0 - s / 24.0), 1.0 / 6.0 - s / 12.0))
+
+
 def _kinetic_taylor(c, ya, zd, yp, on, b, pending, dt, dk, hr, *, order, scalar_t) -> None:
     """exp(A t) Z by its Taylor polynomial of ``order`` (2 to 4), A = [[-k_d, k_e], [k_d, -k_sum]].
 
     With B = A t, sigma = -trace B = (k_sum + k_d) t and delta = det B = (k_d t)^2, Cayley-
-    Hamilton gives B^2 = -sigma B - delta I, so exp(B) = q I + p' B with polynomials in sigma and
-    delta (up to 4th order: p' = 1 - sigma/2 + (sigma^2 - delta)/6 - sigma (sigma^2 - 2 delta)/24,
-    q - 1 = -delta/2 + sigma delta/6 - delta (sigma^2 - delta)/24). The step is then
-    Z' = Z + (q - 1) Z + p' B Z without exp, expm1, sqrt or a division.
+    Hamilton gives B^2 = -sigma B - delta I, so exp(B) = q I + p' B with p', q - 1 polynomials
+    in u = k_d t whose coefficients depend on the point only (:func:`_taylor_coefficients`).
+    The step Z' = Z + (q - 1) Z + p' B Z then needs no exp, expm1, sqrt or division.
     """
     b1, b2, b3, b4, b5, b6, b7, b8 = b
     kmin = c.k_min_per_s
     if scalar_t:                                  # every segment runs for dt: t folds into the rates
-        _midpoint_rates(c, ya, yp, b1, hr, dk * dt, kmin * dt)   # k_d t
-        kst = (2.0 * kmin + dk) * dt                             # k_sum t per point
+        _midpoint_rates(c, ya, yp, b1, hr, dk * dt, kmin * dt)   # u = k_d t
+        s = (2.0 * kmin + dk) * dt                               # k_sum t per point
     else:
         _midpoint_rates(c, ya, yp, b1, hr, dk, kmin)
         _kinetic_time(c, on, b5, pending, dt)
-        b1 *= b5                                                 # k_d t
-        np.multiply(b5, 2.0 * kmin + dk, out=b8)
-        kst = b8                                                 # k_sum t
-    np.add(b1, kst, out=b6)                                      # sigma
-    np.multiply(b1, b1, out=b7)                                  # delta
-    if order == 2:
-        b7 *= -0.5                                               # q - 1
-        b6 *= -0.5; b6 += 1.0                                    # p'
-    elif order == 3:
-        np.multiply(b6, 1.0 / 6.0, out=b3); b3 -= 0.5            # v = sigma/6 - 1/2
-        b6 *= b3; b6 += 1.0                                      # 1 + sigma v
-        b3 *= b7                                                 # q - 1 = delta v
-        b7 *= 1.0 / 6.0; b6 -= b7                                # p' = 1 + sigma v - delta/6
-        b7, b3 = b3, b7
-    else:
-        np.multiply(b6, -1.0 / 24.0, out=b3); b3 += 1.0 / 6.0
-        b3 *= b6; b3 -= 0.5                                      # v = -1/2 + sigma/6 - sigma^2/24
-        np.multiply(b6, 1.0 / 12.0, out=b4); b4 -= 1.0 / 6.0; b4 *= b7   # delta (sigma/12 - 1/6)
-        b6 *= b3; b6 += 1.0; b6 += b4                            # p' = 1 + sigma v + delta (..)
-        np.multiply(b7, 1.0 / 24.0, out=b4); b4 += b3; b7 *= b4  # q - 1 = delta (v + delta/24)
-    # B Z = (k_e t Z^d - k_d t Z^a, k_d t Z^a - k_sum t Z^d); b6 = p', b7 = q - 1
-    np.subtract(kst, b1, out=b3)                                 # k_e t
+        b1 *= b5                                                 # u = k_d t
+        s = np.multiply(b5, 2.0 * kmin + dk, out=b8)             # k_sum t
+    p_co, q_co = _taylor_coefficients(s, order)
+    np.multiply(b1, p_co[-1], out=b6)                            # b6 = p' (Horner in u)
+    for co in p_co[-2:0:-1]:
+        b6 += co; b6 *= b1
+    b6 += p_co[0]
+    np.multiply(b1, q_co[-1], out=b7)                            # b7 = q - 1
+    for co in q_co[-2::-1]:
+        b7 += co; b7 *= b1
+    b7 *= b1
+    # B Z = (s Z^d - u (Z^a + Z^d), u Z^a - s Z^d) = (-(F_d + u Z^d), F_d)
     np.subtract(1.0, ya, out=b4)                                 # Z^a
-    b1 *= b4                                                     # k_d t Z^a
-    b3 *= zd; b3 -= b1                                           # (B Z)_a
-    np.multiply(zd, kst, out=b5); np.subtract(b1, b5, out=b5)    # (B Z)_d
-    b4 *= b7; b3 *= b6; b4 += b3                                 # Z^a' - Z^a
+    np.multiply(b1, b4, out=b3)                                  # u Z^a
+    np.multiply(zd, s, out=b5); np.subtract(b3, b5, out=b5)      # F_d
+    b1 *= zd; b1 += b5; b1 *= b6                                 # -p' (B Z)_a
+    b4 *= b7; b4 -= b1                                           # Z^a' - Z^a
     b5 *= b6; b7 *= zd; b7 += b5                                 # Z^d' - Z^d
-    np.subtract(ya, zd, out=b2)                                  # Z^s at the start (half below)
+    np.subtract(ya, zd, out=b2)                                  # Z^s at the start
     yp[...] = ya
     ya -= b4; np.clip(ya, 0.0, 1.0, out=ya)                      # 1 - Z^a'
-    zd += b7; np.clip(zd, 0.0, ya, out=zd)                       # 0 <= Z^d' <= 1 - Z^a'
-    b2 += ya; b2 -= zd; b2 *= 0.5                                # Z^s at the midpoint
+    zd += b7; np.maximum(zd, 0.0, out=zd); np.minimum(zd, ya, out=zd)   # 0 <= Z^d' <= 1 - Z^a'
+    b2 += ya; b2 -= zd                                           # 2 Z^s at the midpoint
 
 
 def _kinetic_exact(c, ya, zd, yp, on, b, pending, dt, dk, hr) -> None:
@@ -554,17 +567,18 @@ def _kinetic_exact(c, ya, zd, yp, on, b, pending, dt, dk, hr) -> None:
     np.multiply(zd, ksum, out=b6); np.subtract(b1, b6, out=b6); b6 *= b5
     zd *= b7; zd += b6                                           # Z^d'
     np.subtract(1.0, b4, out=ya); np.clip(ya, 0.0, 1.0, out=ya)  # 1 - Z^a'
-    np.clip(zd, 0.0, ya, out=zd)                                 # 0 <= Z^d' <= 1 - Z^a'
-    b2 += ya; b2 -= zd; b2 *= 0.5                                # Z^s at the midpoint
+    np.maximum(zd, 0.0, out=zd); np.minimum(zd, ya, out=zd)      # 0 <= Z^d' <= 1 - Z^a'
+    b2 += ya; b2 -= zd                                           # 2 Z^s at the midpoint
 
 
-def _slip_onset(c: LawConstants, s: np.ndarray, pending, mask2: np.ndarray, before, after, dt) -> None:
+def _slip_onset(c: LawConstants, s: np.ndarray, pending, mask2: np.ndarray, before, after, dt, credit) -> None:
     """Onset codes of the state ``s``: codes >= 1 become 1 (the credit is used); a segment of
     the rows ``pending`` whose |tau_12| went from ``before`` to ``after`` >= tau_c2 in this
     step gets 1 + the rest of the step after the crossing (linear interpolation)."""
     n = c.n_segments
     on = s[HEADER + 5 * n:HEADER + 6 * n]
-    np.minimum(on, 1.0, out=on)
+    if credit > 0.0:
+        np.minimum(on, 1.0, out=on)
     if pending is None:
         return
     cross = (after >= c.tau_c2_Pa) & mask2[pending]
