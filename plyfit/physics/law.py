@@ -356,7 +356,11 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
         inv = 1.0 / np.where(moving, speed, 1.0)
         np.copyto(ex, vx * inv, where=moving)
         np.copyto(ey, vy * inv, where=moving)
-    dk = c.a * speed ** c.m                        # k_max - k_min
+    if c.m > 0.0:                                  # k_max - k_min; x^m = exp(m log x) costs less than pow
+        with np.errstate(divide="ignore"):         # log 0 = -inf: 0^m = 0
+            dk = np.log(speed); dk *= c.m; np.exp(dk, out=dk); dk *= c.a
+    else:
+        dk = c.a * speed ** c.m
     if isinstance(dt, float) and dtp[0] == dt and np.all(dtp == dt):
         hr = 0.5                                   # the usual constant step: one number
     else:
@@ -366,8 +370,9 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
     else:
         eta0, gdot_c = c.eta0_Pa_s * a_t, c.gdot_c_per_s / a_t
 
-    # 2. kinetics: b2 = 2 Z^s at the step midpoint, mask2 = segments before their slip onset.
-    any_pending, credit = _kinetics(c, s, b, mask2, dt, dk, hr)
+    # 2. kinetics: b2 = 2 Z^s at the step midpoint; rows ``pending`` hold segments before their
+    #    slip onset (``waiting``: which ones, None where the whole row waits).
+    pending, waiting, credit = _kinetics(c, s, b, mask2, dt, dk, hr)
 
     # 3. White-Metzner, Eq. (4): b3 = gdot_t, b4 = (c_eta gdot_t)^(1-n) = exp((1-n) log ..).
     gn0 = speed * 1e-3
@@ -387,7 +392,6 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
     else:
         b3 /= b4                                                 # eta gdot_t / eta0
     b4 *= -dt * c.G_Pa / eta0; np.exp(b4, out=b4)                # decay exp(-dt G / eta)
-    pending = np.flatnonzero(mask2.any(axis=1)) if any_pending else None
     if dy is None:
         if pending is not None:
             b5 = np.abs(tx[pending])                             # |tau| before
@@ -404,7 +408,7 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
 
     # 4. slip onset (b5, b6: |tau| before and after, rows ``pending``)
     if c.slip_onset != "immediate":
-        _slip_onset(c, s, pending, mask2, b5, b6, dt, credit)
+        _slip_onset(c, s, pending, waiting, b5, b6, dt, credit)
     dtp[...] = dt
 
 
@@ -417,8 +421,9 @@ TAYLOR_BOUNDS = tuple((k, 0.99 * (math.factorial(k + 1) * 2.0 ** -57) ** (1.0 / 
 
 def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk, hr):
     """Eqs. (6)-(7) over one increment, in place on the state ``s``; leaves Z^s at the step
-    midpoint times 2 in ``b[1]`` and the segments whose kinetics have not started in ``mask2``.
-    Returns whether any segment has not started, and the largest credit [s].
+    midpoint times 2 in ``b[1]``. Returns (rows with a segment whose kinetics have not started
+    or None, the mask of those segments (``mask2``) or None where such rows have not started
+    at all, the largest crossing credit [s]).
 
     1 - Z^a extrapolated to the step midpoint (ratio ``hr`` = dt/(2 dt_prev), capped); rates of
     Eq. (7) frozen there (k_d + k_e = k_min + k_max, k_c = k_d; ``dk`` = k_max - k_min from
@@ -431,16 +436,17 @@ def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk
     n = c.n_segments
     ya, zd = s[HEADER + 2 * n:HEADER + 3 * n], s[HEADER + 3 * n:HEADER + 4 * n]
     yp, on = s[HEADER + 4 * n:HEADER + 5 * n], s[HEADER + 5 * n:HEADER + 6 * n]
-    r0, r1, mixed, credit, any_pending = 0, n, False, 0.0, False
+    r0, r1, waiting_rows, mask, credit = 0, n, None, None, 0.0
     if c.slip_onset != "immediate":
-        np.less_equal(on, 0.0, out=mask2)                        # tau_c2 not reached yet
-        credit = max(float(on.max()) - 1.0, 0.0)
-        rows_pending = mask2.any(axis=1)
-        any_pending = bool(rows_pending.any())
-        if any_pending:
-            running = np.flatnonzero(~mask2.all(axis=1))         # rows with a running segment
+        lowest, highest = on.min(axis=1), on.max(axis=1)
+        credit = max(float(highest.max()) - 1.0, 0.0)
+        waiting = lowest <= 0.0                                  # tau_c2 not reached yet somewhere
+        if waiting.any():
+            waiting_rows = np.flatnonzero(waiting)
+            running = np.flatnonzero(highest > 0.0)              # rows with a running segment
             r0, r1 = (int(running[0]), int(running[-1]) + 1) if running.size else (0, 0)
-            mixed = bool(rows_pending[r0:r1].any())
+            if waiting[r0:r1].any():                             # rows partly started
+                mask = np.less_equal(on, 0.0, out=mask2)
             for lo, hi in ((0, r0), (r1, n)):                    # identity: nothing runs there
                 if hi > lo:
                     np.subtract(ya[lo:hi], zd[lo:hi], out=b[1][lo:hi])
@@ -448,15 +454,16 @@ def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk
                     yp[lo:hi] = ya[lo:hi]
     if r1 > r0:
         rows = slice(r0, r1)
-        part = [w[rows] for w in b]
+        part = b if r1 - r0 == n else [w[rows] for w in b]
         x_max = (3.0 * c.k_min_per_s + 2.0 * float(np.max(dk))) * (float(np.max(dt)) + credit)
         order = next((k for k, x in TAYLOR_BOUNDS if x_max <= x), None)
-        args = (c, ya[rows], zd[rows], yp[rows], on[rows], part, mask2[rows] if mixed else None, dt, dk, hr)
+        args = (c, ya[rows], zd[rows], yp[rows], on[rows], part, None if mask is None else mask[rows],
+                dt, dk, hr)
         if order is None:
             _kinetic_exact(*args)
         else:
-            _kinetic_taylor(*args, order=order, scalar_t=credit == 0.0 and not mixed and isinstance(dt, float))
-    return any_pending, credit
+            _kinetic_taylor(*args, order=order, scalar_t=credit == 0.0 and mask is None and isinstance(dt, float))
+    return waiting_rows, mask, credit
 
 
 def _midpoint_rates(c: LawConstants, ya, yp, out, hr, dk, kmin) -> None:
@@ -571,17 +578,20 @@ def _kinetic_exact(c, ya, zd, yp, on, b, pending, dt, dk, hr) -> None:
     b2 += ya; b2 -= zd                                           # 2 Z^s at the midpoint
 
 
-def _slip_onset(c: LawConstants, s: np.ndarray, pending, mask2: np.ndarray, before, after, dt, credit) -> None:
+def _slip_onset(c: LawConstants, s: np.ndarray, pending, waiting, before, after, dt, credit) -> None:
     """Onset codes of the state ``s``: codes >= 1 become 1 (the credit is used); a segment of
-    the rows ``pending`` whose |tau_12| went from ``before`` to ``after`` >= tau_c2 in this
-    step gets 1 + the rest of the step after the crossing (linear interpolation)."""
+    the rows ``pending`` that has not started (mask ``waiting``, None: all of these rows) and
+    whose |tau_12| went from ``before`` to ``after`` >= tau_c2 in this step gets 1 + the rest of
+    the step after the crossing (linear interpolation)."""
     n = c.n_segments
     on = s[HEADER + 5 * n:HEADER + 6 * n]
     if credit > 0.0:
         np.minimum(on, 1.0, out=on)
     if pending is None:
         return
-    cross = (after >= c.tau_c2_Pa) & mask2[pending]
+    cross = after >= c.tau_c2_Pa
+    if waiting is not None:
+        cross &= waiting[pending]
     if cross.any():
         jj, i = np.nonzero(cross)
         old, new = before[jj, i], after[jj, i]
