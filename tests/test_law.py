@@ -306,3 +306,98 @@ def test_immediate_onset_is_the_integrators(card, il10):
     tr = integrate(c2.material, c2.parameters, il10, [SlidingHistory.constant(125.0, 3.0)], c2.options)[0]
     tau = run_on_grid(Law.from_card(c2, il10), tr)
     assert np.max(np.abs(tau[1:] - tr.shear_stress_Pa[1:])) / tr.shear_stress_Pa.max() < 1e-9
+
+
+def mixed_histories(n_points=16, n_alike=14):
+    """Host increments for many 1D points side by side: explicit (1e-6, 1e-5 s) and implicit
+    (2e-3 s) stretches; constant rates, a jump, a stop and restart, a reversal, a late start,
+    forward and backward, so that points start slipping, stop and reverse at different steps;
+    then ``n_alike`` points at 125 mm/min +- 1 % (whose chunks have all segments alike)."""
+    dt = np.concatenate([np.full(200, 1e-5), np.full(300, 2e-3), np.full(200, 1e-6), np.full(300, 2e-3)])
+    t_mid = np.cumsum(dt) - 0.5 * dt
+    rates = np.array([125.0, 25.0, 5.0, 60.0, 200.0, 90.0, 125.0, 40.0])
+    v = np.empty((dt.size, n_points))
+    for i in range(n_points):
+        r = rates[i % rates.size] / 60 * (1 + 0.01 * i)
+        kind = i % 4
+        if kind == 0:
+            vi = np.full(dt.size, r)                                          # constant
+        elif kind == 1:
+            vi = np.where(t_mid < 0.5, r / 25, r)                             # jump
+        elif kind == 2:
+            vi = np.where((t_mid > 0.6) & (t_mid < 1.1), 0.0, r)              # stop, restart
+        else:
+            vi = np.where(t_mid < 0.05 * i, 0.0, np.where(t_mid < 1.0, r, -r))  # late start, reversal
+        v[:, i] = vi if i % 2 == 0 else -vi
+    alike = 125 / 60 * (1 + 0.01 * (np.arange(n_alike) % 3 - 1))
+    v = np.concatenate([v, np.broadcast_to(alike, (dt.size, n_alike))], axis=1)
+    return dt, v * dt[:, None]
+
+
+def drive_increments(law, dt, ds, two_d=False):
+    state = law.init(ds.shape[-1])
+    out = [law.step_2d(state, dt[k], ds[k]) if two_d else law.step(state, dt[k], ds[k])
+           for k in range(len(dt))]
+    return np.array(out), state
+
+
+def test_the_result_does_not_depend_on_the_chunk_of_points(card, il10, monkeypatch):
+    # chunks of 7 points (1D) and 2 points (2D) against all points in one pass: the chunks
+    # take their own ways (Taylor order, skipped rows, credits), the same numbers to rounding
+    import plyfit.physics.law as law_module
+    law = Law.from_card(card, il10)
+    dt, ds = mixed_histories()
+    angle = np.linspace(0.0, 2.5, 6)
+    turn = np.where(np.arange(dt.size)[:, None] < 600, 0.0, np.pi / 2)[:, :, None] + angle  # (T, 1, 6)
+    speed = np.abs(ds[:, :6])[:, None, :]
+    ds2 = speed * np.concatenate([np.cos(turn), np.sin(turn)], axis=1)                     # (T, 2, 6)
+    ds2[:, :, 3] *= np.where(np.arange(dt.size) < 400, 1.0, -1.0)[:, None]                  # a 2D reversal
+    dt_points = np.repeat(dt[:, None], ds.shape[1], axis=1)
+    dt_points[::7, ::3] = 0.0                         # one dt per point: some hosts skip steps
+    runs = {"1D": (dt, ds, False), "2D": (dt, ds2, True), "dt per point": (dt_points, ds, False)}
+    for name, chunk in (("1D", 7), ("2D", 2), ("dt per point", 7)):
+        got = {}
+        for size in (chunk, None):
+            monkeypatch.setattr(law_module, "CHUNK_ELEMENTS", 10 ** 9 if size is None else size * law.n_segments)
+            law._ws = None
+            got[size] = drive_increments(law, *runs[name])
+        (ref, ref_state), (out, state) = got[None], got[chunk]
+        peak = np.abs(ref).max()
+        assert np.max(np.abs(out - ref)) <= 1e-13 * peak, name
+        tau_rows = slice(HEADER, HEADER + 2 * law.n_segments)
+        assert np.max(np.abs(state[tau_rows] - ref_state[tau_rows])) <= 1e-13 * peak, name
+        assert np.allclose(state, ref_state, rtol=1e-12, atol=1e-14), name
+        onset = law.view(ref_state)["onset"]      # some segments slip, others have not yet
+        assert (onset > 0).any() and (onset <= 0).any(), name
+
+
+@pytest.mark.parametrize("dt,order", [(5e-8, 2), (1e-6, 3), (1e-5, 4), (1e-4, None)])
+def test_the_kinetic_step_is_the_matrix_exponential_to_rounding(card, il10, dt, order):
+    # one step from a slid state (kinetics running, no credit) against scipy's expm of A t with
+    # the midpoint rates of Eq. (7); the chunk's bound selects the Taylor order (None: Sylvester)
+    import plyfit.physics.law as law_module
+    law = Law.from_card(card, il10)
+    c = law.constants
+    v = 125 / 60
+    state = law.init(1)
+    for _ in range(500):
+        law.step(state, 1e-3, v * 1e-3)
+    y0 = law.view(state)["one_minus_Za"][:, 0].copy()
+    law.step(state, dt, v * dt)                       # now dt_prev = dt: the midpoint ratio is 1/2
+    y1 = law.view(state)["one_minus_Za"][:, 0].copy()
+    zd1 = law.view(state)["Zd"][:, 0].copy()
+    running = law.view(state)["onset"][:, 0] == 1.0
+    assert running.sum() >= 5
+    dk = c.a * v ** c.m                               # k_max - k_min, Eq. (10)
+    x_max = (3 * c.k_min_per_s + 2 * dk) * dt
+    assert order == next((k for k, x in law_module.TAYLOR_BOUNDS if x_max <= x), None)
+    law.step(state, dt, v * dt)
+    after = law.view(state)
+    yam = np.clip(y1 + 0.5 * (y1 - y0), 0.0, 1.0)     # 1 - Z^a extrapolated to the midpoint
+    for j in np.flatnonzero(running):
+        kd = c.k_min_per_s + dk * yam[j]
+        ke = 2 * c.k_min_per_s + dk - kd
+        a_mat = np.array([[-kd, ke], [kd, -(ke + kd)]])
+        z = expm(a_mat * dt) @ np.array([1 - y1[j], zd1[j]])
+        assert after["Za"][j, 0] == pytest.approx(z[0], abs=4e-16)
+        assert after["Zd"][j, 0] == pytest.approx(z[1], abs=4e-16)
