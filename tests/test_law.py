@@ -371,10 +371,11 @@ def test_the_result_does_not_depend_on_the_chunk_of_points(card, il10, monkeypat
         assert (onset > 0).any() and (onset <= 0).any(), name
 
 
-@pytest.mark.parametrize("dt,order", [(5e-8, 2), (1e-6, 3), (1e-5, 4), (1e-4, None)])
-def test_the_kinetic_step_is_the_matrix_exponential_to_rounding(card, il10, dt, order):
+@pytest.mark.parametrize("order", [2, 3, 4, None])
+def test_the_kinetic_step_is_the_matrix_exponential_to_rounding(card, il10, order):
     # one step from a slid state (kinetics running, no credit) against scipy's expm of A t with
-    # the midpoint rates of Eq. (7); the chunk's bound selects the Taylor order (None: Sylvester)
+    # the midpoint rates of Eq. (7), at the largest dt of each Taylor order (the largest
+    # remainder) and just above the last one (Sylvester's formula)
     import plyfit.physics.law as law_module
     law = Law.from_card(card, il10)
     c = law.constants
@@ -382,15 +383,23 @@ def test_the_kinetic_step_is_the_matrix_exponential_to_rounding(card, il10, dt, 
     state = law.init(1)
     for _ in range(500):
         law.step(state, 1e-3, v * 1e-3)
+    dk = c.a * v ** c.m                               # k_max - k_min, Eq. (10)
+    bounds = dict(law_module.TAYLOR_BOUNDS)
+    rate = 3 * c.k_min_per_s + 2 * dk                 # the bound on ||A|| the chunk uses
+    dt = 0.98 * bounds[order] / rate if order else 1.5 * bounds[4] / rate
     y0 = law.view(state)["one_minus_Za"][:, 0].copy()
     law.step(state, dt, v * dt)                       # now dt_prev = dt: the midpoint ratio is 1/2
-    y1 = law.view(state)["one_minus_Za"][:, 0].copy()
-    zd1 = law.view(state)["Zd"][:, 0].copy()
     running = law.view(state)["onset"][:, 0] == 1.0
     assert running.sum() >= 5
-    dk = c.a * v ** c.m                               # k_max - k_min, Eq. (10)
-    x_max = (3 * c.k_min_per_s + 2 * dk) * dt
-    assert order == next((k for k, x in law_module.TAYLOR_BOUNDS if x_max <= x), None)
+    # every other running segment put far from its quasi-steady state (Z^a = 0, Z^d = 1), so
+    # that the fast kinetic mode, with k_sum + k_d at the bound, carries the Taylor remainder
+    far = np.flatnonzero(running)[::2]
+    for key in ("one_minus_Za", "one_minus_Za_prev", "Zd"):
+        law.view(state)[key][far] = 1.0
+    y0[far] = 1.0
+    y1 = law.view(state)["one_minus_Za"][:, 0].copy()
+    zd1 = law.view(state)["Zd"][:, 0].copy()
+    assert order == next((k for k, x in law_module.TAYLOR_BOUNDS if rate * dt <= x), None)
     law.step(state, dt, v * dt)
     after = law.view(state)
     yam = np.clip(y1 + 0.5 * (y1 - y0), 0.0, 1.0)     # 1 - Z^a extrapolated to the midpoint
