@@ -247,10 +247,17 @@ class Law:
         ws = getattr(self, "_ws", None)
         if ws is None or ws["f"][0].shape[1] < width:
             shape = (self.n_segments, width)
-            ws = {"f": [np.empty(shape) for _ in range(8)],
-                  "m": [np.empty(shape, dtype=bool) for _ in range(2)]}
+            ws = {"f": [np.empty(shape) for _ in range(8)], "m": np.empty(shape, dtype=bool), "views": {}}
             self._ws = ws
         return ws
+
+    @staticmethod
+    def _work_views(work: dict, width: int):
+        """The work arrays cut to ``width`` points: ([b1, ..., b8], mask), made once per width."""
+        views = work["views"].get(width)
+        if views is None:
+            views = work["views"][width] = ([w[:, :width] for w in work["f"]], work["m"][:, :width])
+        return views
 
     def traction_1d(self, state) -> np.ndarray:
         """The current 1D shear stress of a state without advancing it [Pa]."""
@@ -338,8 +345,7 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
     """
     c = law.constants
     n, width = c.n_segments, s.shape[1]
-    b = [w[:, :width] for w in work["f"]]
-    mask2 = work["m"][1][:, :width]
+    b, mask2 = law._work_views(work, width)
     b1, b2, b3, b4, b5, b6, b7, b8 = b
     ex, ey, dtp = s[0], s[1], s[2]
     tx, ty = s[HEADER:HEADER + n], s[HEADER + n:HEADER + 2 * n]
@@ -455,7 +461,7 @@ def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk
     if r1 > r0:
         rows = slice(r0, r1)
         part = b if r1 - r0 == n else [w[rows] for w in b]
-        x_max = (3.0 * c.k_min_per_s + 2.0 * float(np.max(dk))) * (float(np.max(dt)) + credit)
+        x_max = (3.0 * c.k_min_per_s + 2.0 * float(dk.max())) * ((dt if isinstance(dt, float) else float(dt.max())) + credit)
         order = next((k for k, x in TAYLOR_BOUNDS if x_max <= x), None)
         args = (c, ya[rows], zd[rows], yp[rows], on[rows], part, None if mask is None else mask[rows],
                 dt, dk, hr)
@@ -534,7 +540,9 @@ def _kinetic_taylor(c, ya, zd, yp, on, b, pending, dt, dk, hr, *, order, scalar_
     np.subtract(ya, zd, out=b2)                                  # Z^s at the start
     yp[...] = ya
     ya -= b4; np.clip(ya, 0.0, 1.0, out=ya)                      # 1 - Z^a'
-    zd += b7; np.maximum(zd, 0.0, out=zd); np.minimum(zd, ya, out=zd)   # 0 <= Z^d' <= 1 - Z^a'
+    # Z^d' <= 1 - Z^a'; Z^d' >= 0 holds without a pass: Z^d' >= Z^d (1 - p' s + q - 1) with
+    # p' s - (q - 1) < 2^-10, so Z^d + (Z^d' - Z^d) cannot round below 0 from Z^d >= 0
+    zd += b7; np.minimum(zd, ya, out=zd)
     b2 += ya; b2 -= zd                                           # 2 Z^s at the midpoint
 
 
