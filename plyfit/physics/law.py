@@ -245,18 +245,24 @@ class Law:
     def _workspace(self, width: int) -> dict:
         """Work arrays of (n_segments, width) for :func:`_advance_chunk`, kept between calls."""
         ws = getattr(self, "_ws", None)
-        if ws is None or ws["f"][0].shape[1] < width:
-            shape = (self.n_segments, width)
-            ws = {"f": [np.empty(shape) for _ in range(8)], "m": np.empty(shape, dtype=bool), "views": {}}
+        if ws is None or ws["width"] < width:
+            size = self.n_segments * width
+            ws = {"width": width, "f": [np.empty(size) for _ in range(8)], "m": np.empty(size, dtype=bool),
+                  "views": {}}
             self._ws = ws
         return ws
 
-    @staticmethod
-    def _work_views(work: dict, width: int):
-        """The work arrays cut to ``width`` points: ([b1, ..., b8], mask), made once per width."""
+    def _work_views(self, work: dict, width: int):
+        """The work arrays as (n_segments, width): ([b1, ..., b8], mask), made once per width.
+
+        Contiguous for every width (numpy's loops over a (N, w) view of wider rows run 2-4x
+        slower here).
+        """
         views = work["views"].get(width)
         if views is None:
-            views = work["views"][width] = ([w[:, :width] for w in work["f"]], work["m"][:, :width])
+            shape, size = (self.n_segments, width), self.n_segments * width
+            views = work["views"][width] = ([w[:size].reshape(shape) for w in work["f"]],
+                                            work["m"][:size].reshape(shape))
         return views
 
     def traction_1d(self, state) -> np.ndarray:
@@ -267,14 +273,19 @@ class Law:
         return out
 
 
-CHUNK_ELEMENTS = 32768   # points x segments per pass: the work arrays stay in cache
+# Points x (segments + 2) per pass: the work arrays (one per segment and point) and the
+# per-point temporaries of a chunk stay in the CPU cache, and a chunk is wide enough that
+# numpy's cost per call (~1 us, ~110 calls per chunk) stays small. Measured best on a 2-core
+# Xeon (2 MB L2) between 3e4 and 1e5 (benchmarks/bench_export.py); any value gives the same
+# numbers to rounding.
+CHUNK_ELEMENTS = 60000
 
 
 def _advance(law: Law, s: np.ndarray, dt_s, dx, dy, temperature_C):
     """One increment for all points, in place; returns the stress vector (x, y) [Pa].
 
-    Works through the points in chunks (``CHUNK_ELEMENTS``) so that the work arrays stay in
-    the CPU cache; :func:`_advance_chunk` holds the equations.
+    Works through the points in chunks of ``CHUNK_ELEMENTS // (N + 2)`` points so that the work
+    arrays stay in the CPU cache; :func:`_advance_chunk` holds the equations.
     """
     c = law.constants
     n_pts = s.shape[1]
@@ -302,7 +313,7 @@ def _advance(law: Law, s: np.ndarray, dt_s, dx, dy, temperature_C):
     n = c.n_segments
     out_x = np.empty(n_pts)
     out_y = None if dy is None else np.empty(n_pts)
-    width = max(1, CHUNK_ELEMENTS // n)
+    width = max(1, CHUNK_ELEMENTS // (n + 2))
     work = law._workspace(min(width, n_pts)) if moving else None
     for i0 in range(0, n_pts, width):
         i1 = min(i0 + width, n_pts)
