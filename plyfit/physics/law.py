@@ -404,22 +404,22 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
     else:
         np.multiply(b3, eta0 / c.tau_star_Pa, out=b4); np.power(b4, 1.0 - c.n, out=b4)
     b4 += 1.0                                                    # eta = eta0 / b4, Eq. (11)
-    if dy is None:                                               # b6 = eta gdot_t e
-        np.multiply(b3, eta0 * ex, out=b6); b6 /= b4             # (eta0 e = +-eta0 exactly)
+    if dy is None:                                               # b3 = eta gdot_t e
+        b3 *= eta0 * ex; b3 /= b4                                # (eta0 e = +-eta0 exactly)
     else:
         b3 /= b4                                                 # eta gdot_t / eta0
     b4 *= -dt * c.G_Pa / eta0; np.exp(b4, out=b4)                # decay exp(-dt G / eta)
     if dy is None:
         if pending is not None:
             b5 = np.abs(tx[pending])                             # |tau| before
-        np.subtract(tx, b6, out=b7); b7 *= b4; np.add(b6, b7, out=tx)
+        tx -= b3; tx *= b4; tx += b3                             # Eq. (4) over the step
         if pending is not None:
             b6 = np.abs(tx[pending])                             # |tau| after
     else:
         if pending is not None:
             b5 = np.hypot(tx[pending], ty[pending])
-        np.multiply(b3, eta0 * ex, out=b6); np.subtract(tx, b6, out=b7); b7 *= b4; np.add(b6, b7, out=tx)
-        np.multiply(b3, eta0 * ey, out=b6); np.subtract(ty, b6, out=b7); b7 *= b4; np.add(b6, b7, out=ty)
+        for t_k, e_k in ((tx, ex), (ty, ey)):                    # Eq. (4) per component
+            np.multiply(b3, eta0 * e_k, out=b6); t_k -= b6; t_k *= b4; t_k += b6
         if pending is not None:
             b6 = np.hypot(tx[pending], ty[pending])
 
