@@ -16,7 +16,8 @@ What it measures, with the C/PEEK card (configs/c_peek.yaml) compressed to N ada
    process (clock_gettime(CLOCK_PROCESS_CPUTIME_ID)), best of --repeats.
 2. The numpy law (plyfit.physics.law.Law.step) over P = 1e5 points in the same state (one
    slid point tiled), dt = 1e-6 s, best of --repeats calls; also over P = 3000 points, whose
-   state stays in the CPU cache between calls (the difference is memory traffic).
+   state stays in the CPU cache between calls (the difference is memory traffic); and the
+   exported module (plyfit export --format python, its ``step``) over P = 1e5 points.
 3. --libm: ns per call of pow, exp, log, expm1, sqrt and a division in a loop of independent
    calls (cc -O2), the bound on what one segment update can cost.
 
@@ -169,31 +170,53 @@ def bench_c(card, segments, repeats, points=1000):
     return rows
 
 
+def _time_steps(step, state, ds, repeats, dt=1e-6):
+    """Best CPU time of one step call over all points of ``state``, per point [s]."""
+    step(state, dt, ds)
+    p = state.shape[1]
+    calls = max(1, 100_000 // p)
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.process_time()
+        for _ in range(calls):
+            step(state, dt, ds)
+        best = min(best, (time.process_time() - t0) / calls)
+    return best / p
+
+
+def _exported_module(model, folder: Path):
+    """Write plyfit_law.py (plyfit export --format python) to ``folder`` and import it."""
+    import importlib.util
+    from plyfit.export import python as py_target
+    py_target.write(model, folder)
+    name = f"plyfit_law_bench_{model.n_segments}"
+    spec = importlib.util.spec_from_file_location(name, folder / "plyfit_law.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod                    # dataclasses look their module up there
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def bench_numpy(card, segments, repeats, points):
     rows = []
-    print(f"numpy law: dt = 1e-6 s, one Law.step call over all P points")
+    print(f"numpy law: dt = 1e-6 s, one Law.step call over all P points; the exported module "
+          f"(plyfit export --format python) over P = {points}")
     for n in segments:
         model = ExportModel.build(card, reduce_order(card, segments=n))
         law = Law(model.constants)
         one = law.init(1)
         for _ in range(500):
             law.step(one, 1e-3, 125 / 60 * 1e-3)
-        for p in (points, 3000):
-            state = np.tile(one, (1, p))
-            dt = 1e-6
-            ds = 125 / 60 * dt * (1.0 + 0.01 * (np.arange(p) % 3 - 1))
-            law.step(state, dt, ds)
-            calls = max(1, 100_000 // p)
-            best = np.inf
-            for _ in range(repeats):
-                t0 = time.process_time()
-                for _ in range(calls):
-                    law.step(state, dt, ds)
-                best = min(best, (time.process_time() - t0) / calls)
-            per = best / p
-            rows.append((n, p, per))
-            print(f"numpy law  N = {n:3d}  P = {p:6d}: {per * 1e9:8.1f} ns per point-update, "
-                  f"{1.0 / per:10.3g} point-updates/s", flush=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            module = _exported_module(model, Path(tmp))
+        for label, step, sizes in (("numpy law", law.step, (points, 3000)),
+                                   ("exported ", module.step, (points,))):
+            for p in sizes:
+                ds = 125 / 60 * 1e-6 * (1.0 + 0.01 * (np.arange(p) % 3 - 1))
+                per = _time_steps(step, np.tile(one, (1, p)), ds, repeats)
+                rows.append((n, label.strip(), p, per))
+                print(f"{label}  N = {n:3d}  P = {p:6d}: {per * 1e9:8.1f} ns per point-update, "
+                      f"{1.0 / per:10.3g} point-updates/s", flush=True)
     return rows
 
 
