@@ -17,6 +17,13 @@ crossing time credited to the next step). Driven with the increments of the time
 ``plyfit simulate`` it reproduces ``simulate`` to rounding; driven with any other dt it is the
 same 2nd-order scheme on the host's grid, stable for any dt (1e-7 s to 0.1 s and beyond).
 
+Speed (``python benchmarks/bench_export.py``): the points go through in cache-sized chunks
+with preallocated work arrays; a chunk whose kinetic arguments are all small (explicit
+increments) takes the Taylor polynomial of the kinetic step instead of its closed form (the
+same numbers to rounding), rows of segments that have not started skip their kinetics, and
+no BLAS call is made (OpenBLAS threads spin after a call and take the second core). The
+result does not depend on the chunking beyond rounding.
+
 Beyond the paper (which treats constant forward sliding only), defined here
 ---------------------------------------------------------------------------
 * **Signed slip and 2D in-plane slip.** The slip velocity is a vector V = ds/dt in the plane of
@@ -343,10 +350,42 @@ def _weighted_sum(law: Law, s: np.ndarray, axis: int, out: np.ndarray) -> None:
     out += law.constants.tau_y_Pa * s[axis]
 
 
+def _point_rates(c: LawConstants, s: np.ndarray, dt, dx, dy, a_t):
+    """Per point of the chunk ``s``: |V| [mm/s] (V = ds/dt; the slip direction e = V/|V| is
+    written to the state, the last one kept at rest), k_max - k_min = a |V|^m (Eq. 10), the
+    midpoint ratio dt/(2 dt_prev) (capped at 1/2), eta0 and gdot_c at the contact temperature.
+    """
+    ex, ey, dtp = s[0], s[1], s[2]
+    if dy is None:
+        vx = dx / dt
+        speed = np.abs(vx)
+        np.copyto(ex, np.sign(vx), where=speed > 0.0)
+    else:
+        vx, vy = dx / dt, dy / dt
+        speed = np.sqrt(vx * vx + vy * vy)
+        moving = speed > 0.0
+        inv = 1.0 / np.where(moving, speed, 1.0)
+        np.copyto(ex, vx * inv, where=moving)
+        np.copyto(ey, vy * inv, where=moving)
+    if c.m > 0.0:                                  # x^m = exp(m log x) costs less than pow
+        with np.errstate(divide="ignore"):         # log 0 = -inf: 0^m = 0
+            dk = np.log(speed); dk *= c.m; np.exp(dk, out=dk); dk *= c.a
+    else:
+        dk = c.a * speed ** c.m
+    if isinstance(dt, float) and dtp[0] == dt and np.all(dtp == dt):
+        hr = 0.5                                   # the usual constant step: one number
+    else:
+        hr = 0.5 * np.minimum(dt, dtp) / np.maximum(dtp, 1e-300)
+    if a_t is None:
+        return speed, dk, hr, c.eta0_Pa_s, c.gdot_c_per_s
+    return speed, dk, hr, c.eta0_Pa_s * a_t, c.gdot_c_per_s / a_t
+
+
 def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
     """Eqs. (1), (4), (6)-(10) over one increment for a chunk of points (state columns ``s``).
 
-    1. V = ds/dt [mm/s], e = V/|V| (the last direction at rest), k_max(|V|) (Eq. 10): here.
+    1. V = ds/dt [mm/s], e = V/|V| (the last direction at rest), k_max(|V|) (Eq. 10):
+       :func:`_point_rates`.
     2. Kinetics, Eqs. (6)-(7): :func:`_kinetics`.
     3. White-Metzner, Eq. (4) with gdot_t of Eqs. (1), (8) and eta of Eq. (11): here, since
        it writes the stresses of the state in place per in-plane component.
@@ -361,31 +400,8 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
     ex, ey, dtp = s[0], s[1], s[2]
     tx, ty = s[HEADER:HEADER + n], s[HEADER + n:HEADER + 2 * n]
 
-    # 1. per point: speed, direction, rates (Eq. 10), midpoint ratio.
-    if dy is None:
-        vx = dx / dt
-        speed = np.abs(vx)
-        np.copyto(ex, np.sign(vx), where=speed > 0.0)
-    else:
-        vx, vy = dx / dt, dy / dt
-        speed = np.sqrt(vx * vx + vy * vy)
-        moving = speed > 0.0
-        inv = 1.0 / np.where(moving, speed, 1.0)
-        np.copyto(ex, vx * inv, where=moving)
-        np.copyto(ey, vy * inv, where=moving)
-    if c.m > 0.0:                                  # k_max - k_min; x^m = exp(m log x) costs less than pow
-        with np.errstate(divide="ignore"):         # log 0 = -inf: 0^m = 0
-            dk = np.log(speed); dk *= c.m; np.exp(dk, out=dk); dk *= c.a
-    else:
-        dk = c.a * speed ** c.m
-    if isinstance(dt, float) and dtp[0] == dt and np.all(dtp == dt):
-        hr = 0.5                                   # the usual constant step: one number
-    else:
-        hr = 0.5 * np.minimum(dt, dtp) / np.maximum(dtp, 1e-300)
-    if a_t is None:
-        eta0, gdot_c = c.eta0_Pa_s, c.gdot_c_per_s
-    else:
-        eta0, gdot_c = c.eta0_Pa_s * a_t, c.gdot_c_per_s / a_t
+    # 1. per point: speed, direction, rates (Eq. 10), midpoint ratio, viscosity constants.
+    speed, dk, hr, eta0, gdot_c = _point_rates(c, s, dt, dx, dy, a_t)
 
     # 2. kinetics: b2 = 2 Z^s at the step midpoint; rows ``pending`` hold segments before their
     #    slip onset (``waiting``: which ones, None where the whole row waits).
