@@ -358,7 +358,8 @@ def test_the_result_does_not_depend_on_the_chunk_of_points(card, il10, monkeypat
     for name, chunk in (("1D", 7), ("2D", 2), ("dt per point", 7)):
         got = {}
         for size in (chunk, None):
-            monkeypatch.setattr(law_module, "CHUNK_ELEMENTS", 10 ** 9 if size is None else size * (law.n_segments + 2))
+            monkeypatch.setattr(law_module, "CHUNK_POINTS", 10 ** 9 if size is None else size)
+            monkeypatch.setattr(law_module, "CHUNK_ELEMENTS", 0)
             law._ws = None
             got[size] = drive_increments(law, *runs[name])
         (ref, ref_state), (out, state) = got[None], got[chunk]

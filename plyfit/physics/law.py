@@ -282,17 +282,20 @@ class Law:
 
 # Points x (segments + 2) per pass: the work arrays (one per segment and point) and the
 # per-point temporaries of a chunk stay in the CPU cache, and a chunk is wide enough that
-# numpy's cost per call (~1 us, ~110 calls per chunk) stays small. Measured best on a 2-core
-# Xeon (2 MB L2) between 3e4 and 1e5 (benchmarks/bench_export.py); any value gives the same
+# numpy's cost per call (~1 us, ~110 calls per chunk) stays small; but at least CHUNK_POINTS
+# points, since numpy's loops over the state's rows (n_points apart in memory) cost more per
+# element when those rows are short (N = 48: 1.46 against 1.62 us per point-update). Measured
+# on a 2-core Xeon (2 MB L2) with benchmarks/bench_export.py; any values give the same
 # numbers to rounding.
 CHUNK_ELEMENTS = 60000
+CHUNK_POINTS = 4096
 
 
 def _advance(law: Law, s: np.ndarray, dt_s, dx, dy, temperature_C):
     """One increment for all points, in place; returns the stress vector (x, y) [Pa].
 
-    Works through the points in chunks of ``CHUNK_ELEMENTS // (N + 2)`` points so that the work
-    arrays stay in the CPU cache; :func:`_advance_chunk` holds the equations.
+    Works through the points in chunks of max(CHUNK_POINTS, CHUNK_ELEMENTS // (N + 2)) points so
+    that the work arrays stay in the CPU cache; :func:`_advance_chunk` holds the equations.
     """
     c = law.constants
     n_pts = s.shape[1]
@@ -320,7 +323,7 @@ def _advance(law: Law, s: np.ndarray, dt_s, dx, dy, temperature_C):
     n = c.n_segments
     out_x = np.empty(n_pts)
     out_y = None if dy is None else np.empty(n_pts)
-    width = max(1, CHUNK_ELEMENTS // (n + 2))
+    width = max(CHUNK_POINTS, CHUNK_ELEMENTS // (n + 2))
     work = law._workspace(min(width, n_pts)) if moving else None
     for i0 in range(0, n_pts, width):
         i1 = min(i0 + width, n_pts)
