@@ -316,7 +316,8 @@ def _advance(law: Law, s: np.ndarray, dt_s, dx, dy, temperature_C):
         if not np.all(dt > 0.0):
             frozen = np.flatnonzero(dt <= 0.0)
             kept = s[:, frozen].copy()
-            dt = np.where(dt > 0.0, dt, 1.0)
+            # computed with the largest dt and restored: the chunk's Taylor bound stays the host's
+            dt = np.where(dt > 0.0, dt, dt.max())
     a_t = None
     if c.has_temperature_shift and temperature_C is not None:
         a_t = np.broadcast_to(c.shift_factor(temperature_C), (n_pts,))
