@@ -17,6 +17,13 @@ crossing time credited to the next step). Driven with the increments of the time
 ``plyfit simulate`` it reproduces ``simulate`` to rounding; driven with any other dt it is the
 same 2nd-order scheme on the host's grid, stable for any dt (1e-7 s to 0.1 s and beyond).
 
+Speed (``python benchmarks/bench_export.py``): the points go through in cache-sized chunks
+with preallocated work arrays; a chunk whose kinetic arguments are all small (explicit
+increments) takes the Taylor polynomial of the kinetic step instead of its closed form (the
+same numbers to rounding), rows of segments that have not started skip their kinetics, and
+no BLAS call is made (OpenBLAS threads spin after a call and take the second core). The
+result does not depend on the chunking beyond rounding.
+
 Beyond the paper (which treats constant forward sliding only), defined here
 ---------------------------------------------------------------------------
 * **Signed slip and 2D in-plane slip.** The slip velocity is a vector V = ds/dt in the plane of
@@ -185,6 +192,7 @@ class Law:
     def __post_init__(self):
         c = self.constants
         self._inv_h = (1.0 / np.asarray(c.h_m))[:, None]     # (N, 1) [1/m]
+        self._half_inv_h = 0.5 * self._inv_h
         self._w = np.asarray(c.weight)                         # (N,)
 
     @classmethod
@@ -244,27 +252,50 @@ class Law:
     def _workspace(self, width: int) -> dict:
         """Work arrays of (n_segments, width) for :func:`_advance_chunk`, kept between calls."""
         ws = getattr(self, "_ws", None)
-        if ws is None or ws["f"][0].shape[1] < width:
-            shape = (self.n_segments, width)
-            ws = {"f": [np.empty(shape) for _ in range(8)],
-                  "m": [np.empty(shape, dtype=bool) for _ in range(2)]}
+        if ws is None or ws["width"] < width:
+            size = self.n_segments * width
+            ws = {"width": width, "f": [np.empty(size) for _ in range(8)], "m": np.empty(size, dtype=bool),
+                  "views": {}}
             self._ws = ws
         return ws
+
+    def _work_views(self, work: dict, width: int):
+        """The work arrays as (n_segments, width): ([b1, ..., b8], mask), made once per width.
+
+        Contiguous for every width (numpy's loops over a (N, w) view of wider rows run 2-4x
+        slower here).
+        """
+        views = work["views"].get(width)
+        if views is None:
+            shape, size = (self.n_segments, width), self.n_segments * width
+            views = work["views"][width] = ([w[:size].reshape(shape) for w in work["f"]],
+                                            work["m"][:size].reshape(shape))
+        return views
 
     def traction_1d(self, state) -> np.ndarray:
         """The current 1D shear stress of a state without advancing it [Pa]."""
         tau_x = self.view(state)["tau_x_Pa"]
-        return self._w @ tau_x + self.constants.tau_y_Pa * state[0]
+        out = np.empty(state.shape[1])
+        _weighted_sum(self, state, 0, out)
+        return out
 
 
-CHUNK_ELEMENTS = 32768   # points x segments per pass: the work arrays stay in cache
+# Points x (segments + 2) per pass: the work arrays (one per segment and point) and the
+# per-point temporaries of a chunk stay in the CPU cache, and a chunk is wide enough that
+# numpy's cost per call (~1 us, ~110 calls per chunk) stays small; but at least CHUNK_POINTS
+# points, since numpy's loops over the state's rows (n_points apart in memory) cost more per
+# element when those rows are short (N = 48: 1.46 against 1.62 us per point-update). Measured
+# on a 2-core Xeon (2 MB L2) with benchmarks/bench_export.py; any values give the same
+# numbers to rounding.
+CHUNK_ELEMENTS = 60000
+CHUNK_POINTS = 4096
 
 
 def _advance(law: Law, s: np.ndarray, dt_s, dx, dy, temperature_C):
     """One increment for all points, in place; returns the stress vector (x, y) [Pa].
 
-    Works through the points in chunks (``CHUNK_ELEMENTS``) so that the work arrays stay in
-    the CPU cache; :func:`_advance_chunk` holds the equations.
+    Works through the points in chunks of max(CHUNK_POINTS, CHUNK_ELEMENTS // (N + 2)) points so
+    that the work arrays stay in the CPU cache; :func:`_advance_chunk` holds the equations.
     """
     c = law.constants
     n_pts = s.shape[1]
@@ -285,47 +316,50 @@ def _advance(law: Law, s: np.ndarray, dt_s, dx, dy, temperature_C):
         if not np.all(dt > 0.0):
             frozen = np.flatnonzero(dt <= 0.0)
             kept = s[:, frozen].copy()
-            dt = np.where(dt > 0.0, dt, 1.0)
+            # computed with the largest dt and restored: the chunk's Taylor bound stays the host's
+            dt = np.where(dt > 0.0, dt, dt.max())
     a_t = None
     if c.has_temperature_shift and temperature_C is not None:
         a_t = np.broadcast_to(c.shift_factor(temperature_C), (n_pts,))
-    if moving:
-        width = max(1, CHUNK_ELEMENTS // c.n_segments)
-        work = law._workspace(min(width, n_pts))
-        for i0 in range(0, n_pts, width):
-            i1 = min(i0 + width, n_pts)
-            _advance_chunk(law, work, s[:, i0:i1], dt if isinstance(dt, float) else dt[i0:i1],
+    n = c.n_segments
+    out_x = np.empty(n_pts)
+    out_y = None if dy is None else np.empty(n_pts)
+    width = max(CHUNK_POINTS, CHUNK_ELEMENTS // (n + 2))
+    work = law._workspace(min(width, n_pts)) if moving else None
+    for i0 in range(0, n_pts, width):
+        i1 = min(i0 + width, n_pts)
+        sc = s[:, i0:i1]
+        if moving:
+            _advance_chunk(law, work, sc, dt if isinstance(dt, float) else dt[i0:i1],
                            dx[i0:i1], None if dy is None else dy[i0:i1],
                            None if a_t is None else a_t[i0:i1])
-    if frozen is not None:
-        s[:, frozen] = kept
-    n = c.n_segments
-    sx = law._w @ s[HEADER:HEADER + n] + c.tau_y_Pa * s[0]
-    if dy is None:
-        return sx, None
-    return sx, law._w @ s[HEADER + n:HEADER + 2 * n] + c.tau_y_Pa * s[1]
+            if frozen is not None:                                 # dt = 0: as they were
+                lo, hi = np.searchsorted(frozen, (i0, i1))
+                sc[:, frozen[lo:hi] - i0] = kept[:, lo:hi]
+        _weighted_sum(law, sc, 0, out_x[i0:i1])
+        if out_y is not None:
+            _weighted_sum(law, sc, 1, out_y[i0:i1])
+    return out_x, out_y
 
 
-def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
-    """Eqs. (1), (4), (6)-(10) over one increment for a chunk of points (state columns ``s``).
+def _weighted_sum(law: Law, s: np.ndarray, axis: int, out: np.ndarray) -> None:
+    """out = sum_j w_j tau_axis,j + tau_y e_axis (Eqs. 2, 5) for the state columns ``s``.
 
-    1. V = ds/dt [mm/s], e = V/|V| (the last direction at rest), k_max(|V|) (Eq. 10): here.
-    2. Kinetics, Eqs. (6)-(7): :func:`_kinetics`.
-    3. White-Metzner, Eq. (4) with gdot_t of Eqs. (1), (8) and eta of Eq. (11): here, since
-       it writes the stresses of the state in place per in-plane component.
-    4. Slip onset where |tau_12| reaches tau_c2 within the step: :func:`_slip_onset`.
-    Every line is one in-place array operation on the work arrays ``b1`` ... ``b8`` (numpy
-    has no fused kernels); the stages hand them on, so their meaning is noted where set.
+    einsum's own loop, not a BLAS call: over 1e5 points OpenBLAS would run the product in
+    threads that then spin-wait and take the second core (measured: twice the CPU time of
+    the whole step at N = 10).
     """
-    c = law.constants
-    n, width = c.n_segments, s.shape[1]
-    b = [w[:, :width] for w in work["f"]]
-    mask2 = work["m"][1][:, :width]
-    b1, b2, b3, b4, b5, b6, b7, b8 = b
-    ex, ey, dtp = s[0], s[1], s[2]
-    tx, ty = s[HEADER:HEADER + n], s[HEADER + n:HEADER + 2 * n]
+    n = law.n_segments
+    np.einsum("j,jk->k", law._w, s[HEADER + axis * n:HEADER + (axis + 1) * n], out=out)
+    out += law.constants.tau_y_Pa * s[axis]
 
-    # 1. per point: speed, direction, rates (Eq. 10), midpoint ratio.
+
+def _point_rates(c: LawConstants, s: np.ndarray, dt, dx, dy, a_t):
+    """Per point of the chunk ``s``: |V| [mm/s] (V = ds/dt; the slip direction e = V/|V| is
+    written to the state, the last one kept at rest), k_max - k_min = a |V|^m (Eq. 10), the
+    midpoint ratio dt/(2 dt_prev) (capped at 1/2), eta0 and gdot_c at the contact temperature.
+    """
+    ex, ey, dtp = s[0], s[1], s[2]
     if dy is None:
         vx = dx / dt
         speed = np.abs(vx)
@@ -337,20 +371,51 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
         inv = 1.0 / np.where(moving, speed, 1.0)
         np.copyto(ex, vx * inv, where=moving)
         np.copyto(ey, vy * inv, where=moving)
-    dk = c.a * speed ** c.m                        # k_max - k_min
-    hr = 0.5 * np.minimum(dt, dtp) / np.maximum(dtp, 1e-300)
-    if a_t is None:
-        eta0, gdot_c = c.eta0_Pa_s, c.gdot_c_per_s
+    if c.m > 0.0:                                  # x^m = exp(m log x) costs less than pow
+        with np.errstate(divide="ignore"):         # log 0 = -inf: 0^m = 0
+            dk = np.log(speed); dk *= c.m; np.exp(dk, out=dk); dk *= c.a
     else:
-        eta0, gdot_c = c.eta0_Pa_s * a_t, c.gdot_c_per_s / a_t
+        dk = c.a * speed ** c.m
+    if isinstance(dt, float) and dtp[0] == dt and np.all(dtp == dt):
+        hr = 0.5                                   # the usual constant step: one number
+    else:
+        hr = 0.5 * np.minimum(dt, dtp) / np.maximum(dtp, 1e-300)
+    if a_t is None:
+        return speed, dk, hr, c.eta0_Pa_s, c.gdot_c_per_s
+    return speed, dk, hr, c.eta0_Pa_s * a_t, c.gdot_c_per_s / a_t
 
-    # 2. kinetics: b2 = Z^s at the step midpoint, mask2 = segments before their slip onset.
-    _kinetics(c, s, b, mask2, dt, dk, hr)
+
+def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
+    """Eqs. (1), (4), (6)-(10) over one increment for a chunk of points (state columns ``s``).
+
+    1. V = ds/dt [mm/s], e = V/|V| (the last direction at rest), k_max(|V|) (Eq. 10):
+       :func:`_point_rates`.
+    2. Kinetics, Eqs. (6)-(7): :func:`_kinetics`.
+    3. White-Metzner, Eq. (4) with gdot_t of Eqs. (1), (8) and eta of Eq. (11): here, since
+       it writes the stresses of the state in place per in-plane component.
+    4. Slip onset where |tau_12| reaches tau_c2 within the step: :func:`_slip_onset`.
+    Every line is one in-place array operation on the work arrays ``b1`` ... ``b8`` (numpy
+    has no fused kernels); the stages hand them on, so their meaning is noted where set.
+    """
+    c = law.constants
+    n, width = c.n_segments, s.shape[1]
+    b, mask2 = law._work_views(work, width)
+    b1, b2, b3, b4, b5, b6, b7, b8 = b
+    ex, ey, dtp = s[0], s[1], s[2]
+    tx, ty = s[HEADER:HEADER + n], s[HEADER + n:HEADER + 2 * n]
+
+    # 1. per point: speed, direction, rates (Eq. 10), midpoint ratio, viscosity constants.
+    speed, dk, hr, eta0, gdot_c = _point_rates(c, s, dt, dx, dy, a_t)
+
+    # 2. kinetics: b2 = 2 Z^s at the step midpoint; rows ``pending`` hold segments before their
+    #    slip onset (``waiting``: which ones, None where the whole row waits).
+    pending, waiting, credit = _kinetics(c, s, b, mask2, dt, dk, hr)
 
     # 3. White-Metzner, Eq. (4): b3 = gdot_t, b4 = (c_eta gdot_t)^(1-n) = exp((1-n) log ..).
-    np.multiply(law._inv_h, speed * 1e-3, out=b3)                # gdot_n
-    np.subtract(b3, gdot_c, out=b4); np.maximum(b4, 0.0, out=b4)
-    b4 *= b2; b3 -= b4                                           # Eq. (1) with Eq. (8)
+    gn0 = speed * 1e-3
+    np.multiply(law._half_inv_h, gn0, out=b4)                    # gdot_n/2 (scaling by 2 is exact)
+    b4 -= 0.5 * gdot_c; np.maximum(b4, 0.0, out=b4); b4 *= b2    # Z^s max(0, gdot_n - gdot_c)
+    np.multiply(law._inv_h, gn0, out=b3); b3 -= b4               # gdot_t, Eq. (1) with Eq. (8)
     if c.n < 1.0:                                                # exp and log cost less than power
         with np.errstate(divide="ignore"):                       # log 0 = -inf: eta(0) = eta0
             np.log(b3, out=b4)
@@ -359,60 +424,175 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
     else:
         np.multiply(b3, eta0 / c.tau_star_Pa, out=b4); np.power(b4, 1.0 - c.n, out=b4)
     b4 += 1.0                                                    # eta = eta0 / b4, Eq. (11)
-    b3 *= eta0; b3 /= b4                                         # eta gdot_t
+    if dy is None:                                               # b3 = eta gdot_t e
+        b3 *= eta0 * ex; b3 /= b4                                # (eta0 e = +-eta0 exactly)
+    else:
+        b3 /= b4                                                 # eta gdot_t / eta0
     b4 *= -dt * c.G_Pa / eta0; np.exp(b4, out=b4)                # decay exp(-dt G / eta)
-    pending = None if c.slip_onset == "immediate" or not mask2.any() else np.flatnonzero(mask2.any(axis=1))
     if dy is None:
         if pending is not None:
             b5 = np.abs(tx[pending])                             # |tau| before
-        np.multiply(b3, ex, out=b6); np.subtract(tx, b6, out=b7); b7 *= b4; np.add(b6, b7, out=tx)
+        tx -= b3; tx *= b4; tx += b3                             # Eq. (4) over the step
         if pending is not None:
             b6 = np.abs(tx[pending])                             # |tau| after
     else:
         if pending is not None:
             b5 = np.hypot(tx[pending], ty[pending])
-        np.multiply(b3, ex, out=b6); np.subtract(tx, b6, out=b7); b7 *= b4; np.add(b6, b7, out=tx)
-        np.multiply(b3, ey, out=b6); np.subtract(ty, b6, out=b7); b7 *= b4; np.add(b6, b7, out=ty)
+        for t_k, e_k in ((tx, ex), (ty, ey)):                    # Eq. (4) per component
+            np.multiply(b3, eta0 * e_k, out=b6); t_k -= b6; t_k *= b4; t_k += b6
         if pending is not None:
             b6 = np.hypot(tx[pending], ty[pending])
 
     # 4. slip onset (b5, b6: |tau| before and after, rows ``pending``)
     if c.slip_onset != "immediate":
-        _slip_onset(c, s, pending, mask2, b5, b6, dt)
+        _slip_onset(c, s, pending, waiting, b5, b6, dt, credit)
     dtp[...] = dt
 
 
-def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk, hr) -> None:
+# Remainder of the Taylor polynomial of order K of exp(A t) below 2^-57 (||Z|| <= 1) while
+# ||A t||_inf = (k_sum + k_d) t <= x_K, with x^(K+1)/(K+1)! e^x <= 2^-57: the polynomial is
+# then the exact step to rounding. Explicit increments (dt ~ 1e-6 s) take it almost always.
+TAYLOR_BOUNDS = tuple((k, 0.99 * (math.factorial(k + 1) * 2.0 ** -57) ** (1.0 / (k + 1)))
+                      for k in (2, 3, 4))
+
+
+def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk, hr):
     """Eqs. (6)-(7) over one increment, in place on the state ``s``; leaves Z^s at the step
-    midpoint in ``b[1]`` and the segments whose kinetics have not started in ``mask2``.
+    midpoint times 2 in ``b[1]``. Returns (rows with a segment whose kinetics have not started
+    or None, the mask of those segments (``mask2``) or None where such rows have not started
+    at all, the largest crossing credit [s]).
 
     1 - Z^a extrapolated to the step midpoint (ratio ``hr`` = dt/(2 dt_prev), capped); rates of
     Eq. (7) frozen there (k_d + k_e = k_min + k_max, k_c = k_d; ``dk`` = k_max - k_min from
-    Eq. 10); Eq. (6) solved exactly over the kinetic time t = dt + credit of the segments whose
-    kinetics run: with A = [[-k_d, k_e], [k_d, -(k_e + k_c)]], eigenvalues mu1 >= mu2
-    (mu1 - mu2 = disc = sqrt(k_e (k_e + 4 k_d)) without cancellation), Sylvester's formula
-    gives exp(A t) = q I + p A with p = e^{mu1 t} t g(disc t), g(x) = (1 - e^{-x})/x (no
-    overflow or cancellation for any x), q = e^{mu1 t} - mu1 p. Stable for any k t.
+    Eq. 10); Eq. (6) solved over the kinetic time t = dt + credit of the segments whose
+    kinetics run (0 for the others: the step is the identity). The chunk's largest ||A t||
+    picks the way, the same numbers to rounding: the Taylor polynomial
+    (:func:`_kinetic_taylor`) for small arguments, else Sylvester's formula
+    (:func:`_kinetic_exact`). Rows of segments that all have not started are skipped.
     """
     n = c.n_segments
-    b1, b2, b3, b4, b5, b6, b7, b8 = b
     ya, zd = s[HEADER + 2 * n:HEADER + 3 * n], s[HEADER + 3 * n:HEADER + 4 * n]
     yp, on = s[HEADER + 4 * n:HEADER + 5 * n], s[HEADER + 5 * n:HEADER + 6 * n]
+    r0, r1, waiting_rows, mask, credit = 0, n, None, None, 0.0
+    if c.slip_onset != "immediate":
+        lowest, highest = on.min(axis=1), on.max(axis=1)
+        credit = max(float(highest.max()) - 1.0, 0.0)
+        waiting = lowest <= 0.0                                  # tau_c2 not reached yet somewhere
+        if waiting.any():
+            waiting_rows = np.flatnonzero(waiting)
+            running = np.flatnonzero(highest > 0.0)              # rows with a running segment
+            r0, r1 = (int(running[0]), int(running[-1]) + 1) if running.size else (0, 0)
+            if waiting[r0:r1].any():                             # rows partly started
+                mask = np.less_equal(on, 0.0, out=mask2)
+            for lo, hi in ((0, r0), (r1, n)):                    # identity: nothing runs there
+                if hi > lo:
+                    np.subtract(ya[lo:hi], zd[lo:hi], out=b[1][lo:hi])
+                    b[1][lo:hi] *= 2.0
+                    yp[lo:hi] = ya[lo:hi]
+    if r1 > r0:
+        rows = slice(r0, r1)
+        part = b if r1 - r0 == n else [w[rows] for w in b]
+        x_max = (3.0 * c.k_min_per_s + 2.0 * float(dk.max())) * ((dt if isinstance(dt, float) else float(dt.max())) + credit)
+        order = next((k for k, x in TAYLOR_BOUNDS if x_max <= x), None)
+        args = (c, ya[rows], zd[rows], yp[rows], on[rows], part, None if mask is None else mask[rows],
+                dt, dk, hr)
+        if order is None:
+            _kinetic_exact(*args)
+        else:
+            _kinetic_taylor(*args, order=order, scalar_t=credit == 0.0 and mask is None and isinstance(dt, float))
+    return waiting_rows, mask, credit
+
+
+def _midpoint_rates(c: LawConstants, ya, yp, out, hr, dk, kmin) -> None:
+    """out = k_d at the step midpoint: k_min + (k_max - k_min)(1 - Z^a) there, Eq. (7)."""
+    np.subtract(ya, yp, out=out); out *= hr; out += ya; np.clip(out, 0.0, 1.0, out=out)
+    out *= dk; out += kmin
+
+
+def _kinetic_time(c: LawConstants, on, out, pending, dt) -> None:
+    """out = kinetic time of each segment: dt + the crossing credit where it runs, else 0."""
+    if c.slip_onset == "immediate":
+        out[...] = dt
+        return
+    np.subtract(on, 1.0, out=out); out += dt
+    if pending is not None:
+        np.copyto(out, 0.0, where=pending)
+
+
+def _taylor_coefficients(s, order):
+    """p' = sum_i P_i u^i and q - 1 = u^2 sum_i Q_i u^i, for exp(B) = q I + p' B (:func:`_kinetic_taylor`).
+
+    ``s`` = k_sum t (per point, or per segment and point), u = k_d t. From sigma = s + u and
+    delta = u^2 in p' = 1 - sigma/2 + (sigma^2 - delta)/6 - sigma (sigma^2 - 2 delta)/24 and
+    q - 1 = -delta/2 + sigma delta/6 - delta (sigma^2 - delta)/24, truncated at ``order``.
+    """
+    if order == 2:
+        return (1.0 - 0.5 * s, -0.5), (-0.5,)
+    if order == 3:
+        return (1.0 + s * (s / 6.0 - 0.5), s / 3.0 - 0.5), (s / 6.0 - 0.5, 1.0 / 6.0)
+    return ((1.0 + s * (-0.5 + s * (1.0 / 6.0 - s / 24.0)), -0.5 + s * (1.0 / 3.0 - s / 8.0), -s / 24.0, 1.0 / 24.0),
+            (-0.5 + s * (1.0 / 6.0 - s / 24.0), 1.0 / 6.0 - s / 12.0))
+
+
+def _kinetic_taylor(c, ya, zd, yp, on, b, pending, dt, dk, hr, *, order, scalar_t) -> None:
+    """exp(A t) Z by its Taylor polynomial of ``order`` (2 to 4), A = [[-k_d, k_e], [k_d, -k_sum]].
+
+    With B = A t, sigma = -trace B = (k_sum + k_d) t and delta = det B = (k_d t)^2, Cayley-
+    Hamilton gives B^2 = -sigma B - delta I, so exp(B) = q I + p' B with p', q - 1 polynomials
+    in u = k_d t whose coefficients depend on the point only (:func:`_taylor_coefficients`).
+    The step Z' = Z + (q - 1) Z + p' B Z then needs no exp, expm1, sqrt or division.
+    """
+    b1, b2, b3, b4, b5, b6, b7, b8 = b
+    kmin = c.k_min_per_s
+    if scalar_t:                                  # every segment runs for dt: t folds into the rates
+        _midpoint_rates(c, ya, yp, b1, hr, dk * dt, kmin * dt)   # u = k_d t
+        s = (2.0 * kmin + dk) * dt                               # k_sum t per point
+    else:
+        _midpoint_rates(c, ya, yp, b1, hr, dk, kmin)
+        _kinetic_time(c, on, b5, pending, dt)
+        b1 *= b5                                                 # u = k_d t
+        s = np.multiply(b5, 2.0 * kmin + dk, out=b8)             # k_sum t
+    p_co, q_co = _taylor_coefficients(s, order)
+    np.multiply(b1, p_co[-1], out=b6)                            # b6 = p' (Horner in u)
+    for co in p_co[-2:0:-1]:
+        b6 += co; b6 *= b1
+    b6 += p_co[0]
+    np.multiply(b1, q_co[-1], out=b7)                            # b7 = q - 1
+    for co in q_co[-2::-1]:
+        b7 += co; b7 *= b1
+    b7 *= b1
+    # B Z = (s Z^d - u (Z^a + Z^d), u Z^a - s Z^d) = (-(F_d + u Z^d), F_d)
+    np.subtract(1.0, ya, out=b4)                                 # Z^a
+    np.multiply(b1, b4, out=b3)                                  # u Z^a
+    np.multiply(zd, s, out=b5); np.subtract(b3, b5, out=b5)      # F_d
+    b1 *= zd; b1 += b5; b1 *= b6                                 # -p' (B Z)_a
+    b4 *= b7; b4 -= b1                                           # Z^a' - Z^a
+    b5 *= b6; b7 *= zd; b7 += b5                                 # Z^d' - Z^d
+    np.subtract(ya, zd, out=b2)                                  # Z^s at the start
+    yp[...] = ya
+    ya -= b4; np.clip(ya, 0.0, 1.0, out=ya)                      # 1 - Z^a'
+    # Z^d' <= 1 - Z^a'; Z^d' >= 0 holds without a pass: Z^d' >= Z^d (1 - p' s + q - 1) with
+    # p' s - (q - 1) < 2^-10, so Z^d + (Z^d' - Z^d) cannot round below 0 from Z^d >= 0
+    zd += b7; np.minimum(zd, ya, out=zd)
+    b2 += ya; b2 -= zd                                           # 2 Z^s at the midpoint
+
+
+def _kinetic_exact(c, ya, zd, yp, on, b, pending, dt, dk, hr) -> None:
+    """exp(A t) Z by Sylvester's formula, stable for any k t.
+
+    With A = [[-k_d, k_e], [k_d, -(k_e + k_c)]], eigenvalues mu1 >= mu2 (mu1 - mu2 = disc =
+    sqrt(k_e (k_e + 4 k_d)) without cancellation), exp(A t) = q I + p A with
+    p = e^{mu1 t} t g(disc t), g(x) = (1 - e^{-x})/x (no overflow or cancellation for any x),
+    q = e^{mu1 t} - mu1 p.
+    """
+    b1, b2, b3, b4, b5, b6, b7, b8 = b
     kmin = c.k_min_per_s
     ksum = 2.0 * kmin + dk                         # k_d + k_e = k_min + k_max
     # b1 = k_d (from 1 - Z^a at the midpoint), b3 = k_e, b4 = disc, b5 = t.
-    np.subtract(ya, yp, out=b1); b1 *= hr; b1 += ya; np.clip(b1, 0.0, 1.0, out=b1)
-    b1 *= dk; b1 += kmin                                         # k_d
+    _midpoint_rates(c, ya, yp, b1, hr, dk, kmin)
     np.subtract(ksum, b1, out=b3)                                # k_e
     np.multiply(b1, 3.0, out=b4); b4 += ksum; b4 *= b3; np.sqrt(b4, out=b4)
-    # b5 = kinetic time: dt + credit where the kinetics run, else 0
-    if c.slip_onset == "immediate":
-        b5[...] = dt
-    else:
-        np.less_equal(on, 0.0, out=mask2)                        # tau_c2 not reached yet
-        np.subtract(on, 1.0, out=b5); b5 += dt
-        if mask2.any():
-            np.copyto(b5, 0.0, where=mask2)
+    _kinetic_time(c, on, b5, pending, dt)
     # b7 = mu1 t = -2 k_d k_c t/(tr + disc), tr = k_d + k_e + k_c = ksum + k_d
     np.add(b1, ksum, out=b6); b6 += b4; np.maximum(b6, 1e-300, out=b6)
     np.multiply(b1, -2.0, out=b7); b7 *= b1; b7 *= b5; b7 /= b6
@@ -434,19 +614,23 @@ def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk
     zd *= b7; zd += b6                                           # Z^d'
     np.subtract(1.0, b4, out=ya); np.clip(ya, 0.0, 1.0, out=ya)  # 1 - Z^a'
     np.maximum(zd, 0.0, out=zd); np.minimum(zd, ya, out=zd)      # 0 <= Z^d' <= 1 - Z^a'
-    b2 += ya; b2 -= zd; b2 *= 0.5                                # Z^s at the midpoint
+    b2 += ya; b2 -= zd                                           # 2 Z^s at the midpoint
 
 
-def _slip_onset(c: LawConstants, s: np.ndarray, pending, mask2: np.ndarray, before, after, dt) -> None:
+def _slip_onset(c: LawConstants, s: np.ndarray, pending, waiting, before, after, dt, credit) -> None:
     """Onset codes of the state ``s``: codes >= 1 become 1 (the credit is used); a segment of
-    the rows ``pending`` whose |tau_12| went from ``before`` to ``after`` >= tau_c2 in this
-    step gets 1 + the rest of the step after the crossing (linear interpolation)."""
+    the rows ``pending`` that has not started (mask ``waiting``, None: all of these rows) and
+    whose |tau_12| went from ``before`` to ``after`` >= tau_c2 in this step gets 1 + the rest of
+    the step after the crossing (linear interpolation)."""
     n = c.n_segments
     on = s[HEADER + 5 * n:HEADER + 6 * n]
-    np.minimum(on, 1.0, out=on)
+    if credit > 0.0:
+        np.minimum(on, 1.0, out=on)
     if pending is None:
         return
-    cross = (after >= c.tau_c2_Pa) & mask2[pending]
+    cross = after >= c.tau_c2_Pa
+    if waiting is not None:
+        cross &= waiting[pending]
     if cross.any():
         jj, i = np.nonzero(cross)
         old, new = before[jj, i], after[jj, i]
