@@ -49,9 +49,18 @@ text appended to its message when it cannot be pickled).
 ``map(fn, argsets, on_done=None)``: ``on_done(index, result)`` is called in this process as
 each task finishes (progress), in every backend.
 
-Adding a backend: write a class with ``map(fn, argsets, on_done=None) -> list`` (order
-preserved), ``close()`` and ``terminate()``, and a branch in :func:`open_pool`; callers do
-not change.
+``run(tasks, then=None) -> {key: result}``: tasks that make further tasks. Each
+:class:`Task` has a ``key`` of the caller's choosing; ``then(key, result)``, called in this
+process as each task finishes, may return new tasks (they wait behind those already waiting,
+first in first out), e.g. the jobs that need a finished result. The workers stay busy across
+the dependency instead of waiting for a whole ``map`` to end; the results are found by key, so
+nothing depends on the order in which tasks finish. A caller that wants the longest jobs first
+gives them first.
+
+Adding a backend: write a class with ``run(tasks, then=None) -> dict`` and
+``map(fn, argsets, on_done=None) -> list`` (order preserved; :func:`_map_by_run` builds it on
+``run``), ``close()`` and ``terminate()``, and a branch in :func:`open_pool`; callers do not
+change.
 """
 from __future__ import annotations
 
@@ -60,8 +69,10 @@ import os
 import signal
 import threading
 import traceback
+from collections import deque
+from dataclasses import dataclass
 from multiprocessing.connection import wait as _wait
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Hashable, Iterable, Sequence
 
 from .errors import ComputationError, UsageError
 
@@ -69,6 +80,46 @@ BACKENDS = ("serial", "process", "dask")
 CONNECT_TIMEOUT_S = 10.0   # a dask scheduler that does not answer within this is unreachable
 GRACE_S = 2.0          # time a terminated worker gets before SIGKILL
 POLL_S = 0.5           # how often a waiting parent checks that its workers are alive
+
+
+@dataclass(frozen=True)
+class Task:
+    """One job of :meth:`run`: ``fn(*args)``, its result found under ``key``."""
+
+    key: Hashable
+    fn: Callable
+    args: tuple = ()
+
+
+Then = Callable[[Hashable, Any], Iterable[Task] | None]
+
+
+class _Keys:
+    """The keys of one :meth:`run` (a key given twice is a caller's bug)."""
+
+    def __init__(self):
+        self.seen: set = set()
+
+    def add(self, tasks: Iterable[Task] | None) -> list[Task]:
+        out = list(tasks or ())
+        for t in out:
+            if t.key in self.seen:
+                raise ValueError(f"task key {t.key!r} given twice")
+            self.seen.add(t.key)
+        return out
+
+
+def _map_by_run(pool, fn: Callable, argsets: Sequence[tuple], on_done: Callable | None) -> list:
+    """``map`` on top of ``run``: keys are the task indices, ``on_done`` the ``then``."""
+    argsets = list(argsets)
+
+    def then(i, result):
+        if on_done is not None:
+            on_done(i, result)
+        return None
+
+    got = pool.run([Task(i, fn, tuple(a)) for i, a in enumerate(argsets)], then)
+    return [got[i] for i in range(len(argsets))]
 
 
 class SerialPool:
@@ -82,11 +133,18 @@ class SerialPool:
 
     def map(self, fn: Callable, argsets: Sequence[tuple], on_done: Callable | None = None) -> list:
         """``[fn(*a) for a in argsets]``."""
-        out = []
-        for i, a in enumerate(argsets):
-            out.append(fn(*a))
-            if on_done is not None:
-                on_done(i, out[-1])
+        return _map_by_run(self, fn, argsets, on_done)
+
+    def run(self, tasks: Sequence[Task], then: Then | None = None) -> dict:
+        """The tasks and those that ``then`` makes, in order (module docstring)."""
+        keys = _Keys()
+        queue = deque(keys.add(tasks))
+        out: dict = {}
+        while queue:
+            t = queue.popleft()
+            out[t.key] = t.fn(*t.args)
+            if then is not None:
+                queue.extend(keys.add(then(t.key, out[t.key])))
         return out
 
     def close(self) -> None:
@@ -241,25 +299,29 @@ class ProcessPool:
     # --- running -----------------------------------------------------------------------------
     def map(self, fn: Callable, argsets: Sequence[tuple], on_done: Callable | None = None) -> list:
         """``[fn(*a) for a in argsets]`` computed by the workers; order preserved."""
+        return _map_by_run(self, fn, argsets, on_done)
+
+    def run(self, tasks: Sequence[Task], then: Then | None = None) -> dict:
+        """The tasks and those that ``then`` makes, on the workers (module docstring)."""
         if self._closed:
             raise ComputationError("the process pool is closed")
         try:
-            return self._map(fn, list(argsets), on_done)
+            return self._run(list(tasks), then)
         except BaseException:
             # a failed task, Ctrl-C, SIGTERM: the workers still busy would answer a later
             # call with stale results, and must not outlive the parent -- stop them all now
             self.terminate()
             raise
 
-    def _map(self, fn: Callable, argsets: list, on_done: Callable | None = None) -> list:
-        results: list[Any] = [None] * len(argsets)
-        pending = list(range(len(argsets)))[::-1]       # pop() gives the tasks in order
-        busy: dict[int, int] = {}                       # worker -> task index
-        done = 0
+    def _run(self, tasks: list[Task], then: Then | None) -> dict:
+        keys = _Keys()
+        queue: deque = deque(keys.add(tasks))
+        results: dict = {}
+        busy: dict[int, tuple[int, Task]] = {}          # worker -> (message id, task)
+        sent = [0]
         for w in range(self.workers):
-            if self._ready[w]:
-                self._dispatch(w, fn, argsets, pending, busy)
-        while done < len(argsets):
+            self._dispatch(w, queue, busy, sent)
+        while queue or busy:
             conns = [c for w, c in enumerate(self._conns) if w in busy or not self._ready[w]]
             if not conns:
                 raise ComputationError("the process pool has no live workers")
@@ -275,22 +337,23 @@ class ProcessPool:
                         raise value
                     self._ready[w] = True
                 else:
-                    busy.pop(w, None)
+                    _, task = busy.pop(w)
                     if not ok:
                         raise value
-                    results[index] = value
-                    done += 1
-                    if on_done is not None:
-                        on_done(index, value)
-                self._dispatch(w, fn, argsets, pending, busy)
+                    results[task.key] = value
+                    if then is not None:
+                        queue.extend(keys.add(then(task.key, value)))
+                for v in [w] + list(range(self.workers)):   # new tasks may serve idle workers too
+                    self._dispatch(v, queue, busy, sent)
             self._check_alive(busy)
         return results
 
-    def _dispatch(self, w, fn, argsets, pending, busy) -> None:
-        if pending and w not in busy and self._ready[w]:
-            i = pending.pop()
-            busy[w] = i
-            self._conns[w].send((i, fn, argsets[i]))
+    def _dispatch(self, w, queue: deque, busy: dict, sent: list) -> None:
+        if queue and w not in busy and self._ready[w]:
+            task = queue.popleft()
+            busy[w] = (sent[0], task)
+            self._conns[w].send((sent[0], task.fn, task.args))
+            sent[0] += 1
 
     def _check_alive(self, busy) -> None:
         for w, p in enumerate(self._procs):
@@ -445,26 +508,39 @@ class DaskPool:
         register(_Init())
 
     def map(self, fn: Callable, argsets: Sequence[tuple], on_done: Callable | None = None) -> list:
+        return _map_by_run(self, fn, argsets, on_done)
+
+    def run(self, tasks: Sequence[Task], then: Then | None = None) -> dict:
+        """The tasks, submitted at once, and those that ``then`` makes, submitted as they
+        arise (module docstring); earlier tasks get a higher dask priority."""
         from distributed import as_completed
 
-        argsets = list(argsets)
-        futs: list = []
+        keys = _Keys()
+        futs: dict = {}                                  # future key -> task
+        order = [0]
+
+        def submit(task: Task):
+            order[0] += 1
+            f = self.client.submit(_dask_call, task.fn, task.args, pure=False, priority=-order[0])
+            futs[f.key] = (f, task)
+            return f
+
+        results: dict = {}
         try:
             with self.client.as_current():
-                futs = self.client.map(_dask_call, [fn] * len(argsets), argsets, pure=False)
-                index = {f.key: i for i, f in enumerate(futs)}
-                results: list = [None] * len(argsets)
-                for f in as_completed(futs):
-                    i = index[f.key]
+                pending = as_completed([submit(t) for t in keys.add(tasks)])
+                for f in pending:
+                    task = futs[f.key][1]
                     ok, value = f.result()
                     if not ok:
                         raise value
-                    results[i] = value
-                    if on_done is not None:
-                        on_done(i, value)
+                    results[task.key] = value
+                    if then is not None:
+                        for t in keys.add(then(task.key, value)):
+                            pending.add(submit(t))
             return results
         except BaseException:
-            for f in futs:
+            for f, _ in futs.values():
                 f.cancel()
             raise
 

@@ -83,6 +83,13 @@ class JointPredictor(Predictor):
             self.grids += c.grids
         self.segments = self.conditions[0].segments
 
+    def counting_copy(self) -> "JointPredictor":
+        """A shallow copy whose counters, and its conditions' (which count the integrate calls),
+        are its own."""
+        other = super().counting_copy()
+        other.conditions = [c.counting_copy() for c in self.conditions]
+        return other
+
     def condition_of(self, i: int) -> int:
         """Index of the condition of (joint) recording ``i``."""
         return int(np.searchsorted(self.offsets, i, side="right") - 1)

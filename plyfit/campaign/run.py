@@ -10,7 +10,11 @@ Stages (each a function below):
    bootstrap (``plyfit fit --interlayer-bootstrap N``, :mod:`plyfit.fit.bootstrap`;
    setting ``interlayer_bootstrap``, default :data:`INTERLAYER_BOOTSTRAP`, 0 to skip): each
    condition's specimens have their own h(x), so its estimates carry an uncertainty the
-   statistical interval does not hold and that differs from condition to condition.
+   statistical interval does not hold and that differs from condition to condition. The
+   bootstrap's refits are jobs of their own, :data:`BOOTSTRAP_CHUNK` realisations each
+   (:func:`bootstrap_chunk`), started as soon as their condition's fit is done and combined
+   here (:func:`plyfit.fit.bootstrap.apply_bootstrap`): a realisation's refit does not depend
+   on the others run with it, so the numbers are those of ``plyfit fit``.
 3. :func:`choose_laws` -- per parameter constant or Arrhenius from the per-condition values
    and intervals (:mod:`plyfit.campaign.laws` states the criterion); kinds given in the
    campaign file are forced. tau_c2/tau_y get a law only when asked. The evidence uses the
@@ -23,11 +27,18 @@ Stages (each a function below):
    machinery; and for every condition the joint fit without it, which predicts its curves.
    All joint fits start from the laws of stage 3. The joint fit's intervals are its profile
    intervals widened, side by side in x, by the h(x) part of the conditions propagated to
-   the law unknowns (:func:`total_joint_intervals`).
+   the law unknowns (:func:`total_joint_intervals`). The joint fit is one job up to its
+   optimum (:func:`joint_optimum`) and then one job per profiled unknown
+   (:func:`plyfit.fit.engine.profile_parameter`), finished here
+   (:func:`plyfit.fit.engine.finish_fit`).
 
-Conditions and joint/held-out fits are independent jobs: one :func:`plyfit.parallel.open_pool`
-runs them serially, in a process pool or on a dask cluster, with identical results (each job
-is computed by the same code from the same inputs wherever it runs).
+Every job is computed by the same code from the same inputs wherever it runs, and the jobs
+are the same whatever runs them: one :func:`plyfit.parallel.open_pool` runs them serially, in
+a process pool or on a dask cluster, with identical results. Jobs that need a finished job
+(a condition's bootstrap chunks, the joint fit's profiles) are queued as it finishes
+(:meth:`plyfit.parallel.SerialPool.run`), behind those waiting, so two workers stay busy
+across the dependency; the longest jobs are given first (the conditions with the most
+recordings, the joint fit before the held-out refits).
 
 Pressure: the model has no pressure dependence. Temperature laws use the conditions at the
 *main pressure* (the pressure with the most temperatures; ties: the card's, else the
@@ -46,10 +57,13 @@ import numpy as np
 
 from ..errors import UsageError
 from ..fit import BasePredictor, FitResult, fit
+from ..fit.bootstrap import apply_bootstrap, bootstrap_refits
+from ..fit.engine import (FitState, finish_fit, finish_profiles, fit_to_optimum, profile_inputs,
+                          profile_names, profile_parameter)
 from ..fit.predictor import resolve_names, base_specs
 from ..io.card import Card
 from ..io.recording import Recording
-from ..parallel import open_pool
+from ..parallel import Task, open_pool
 from ..physics.laws import TemperatureLaw
 from ..physics.model import PARAMETER_NAMES
 from .file import Campaign, Condition
@@ -59,6 +73,7 @@ from .laws import (law_through, points_of, pressure_trend, propagated_interlayer
 
 MIN_HELD_OUT = 3    # temperatures needed for held-out refits (two remain to fit the laws)
 INTERLAYER_BOOTSTRAP = 8   # h(x) realisations per condition (about 1 s each for 7 curves)
+BOOTSTRAP_CHUNK = 2        # realisations per bootstrap job (a fixed number: the same jobs for any --workers)
 Log = Callable[[str], None]
 
 
@@ -77,17 +92,26 @@ def _predictor(card: Card, recordings, settings: dict) -> BasePredictor:
 
 
 def fit_condition(job: ConditionJob) -> FitResult:
-    """One condition fitted as ``plyfit fit`` does it (the result without its problem object)."""
+    """One condition fitted as ``plyfit fit`` does it, before its interlayer bootstrap (the
+    result keeps its problem for the :func:`bootstrap_chunk` jobs; the stage drops it)."""
     s = job.settings
     pred = _predictor(job.card, job.recordings, s)
-    res = fit(pred, free=s["free"], seed=s["seed"], n_starts=s["starts"], robust=s["robust"],
-              weights=s["weights"], profiles=s["profiles"], leave_one_rate_out=s["leave_one_rate_out"])
-    n_boot = int(s.get("interlayer_bootstrap", INTERLAYER_BOOTSTRAP) or 0)
-    if n_boot >= 2 and res.converged:
-        from ..fit.bootstrap import interlayer_bootstrap
-        interlayer_bootstrap(res, pred, n_boot, seed=s["seed"])
-    res.problem = None
-    return res
+    return fit(pred, free=s["free"], seed=s["seed"], n_starts=s["starts"], robust=s["robust"],
+               weights=s["weights"], profiles=s["profiles"], leave_one_rate_out=s["leave_one_rate_out"])
+
+
+def bootstrap_chunks(n_boot: int) -> list[list[int]]:
+    """The realisations of each bootstrap job: 0..n_boot-1 in runs of :data:`BOOTSTRAP_CHUNK`
+    (none below the bootstrap's 2 realisations)."""
+    if n_boot < 2:
+        return []
+    return [list(range(k, min(k + BOOTSTRAP_CHUNK, n_boot))) for k in range(0, n_boot, BOOTSTRAP_CHUNK)]
+
+
+def bootstrap_chunk(problem, x, n_boot: int, seed: int, indices: list[int]) -> dict:
+    """Refits of one condition's fit on realisations ``indices`` of its ``n_boot`` h(x)
+    (:func:`plyfit.fit.bootstrap.bootstrap_refits`)."""
+    return bootstrap_refits(problem, x, n_boot, seed=seed, indices=indices)
 
 
 @dataclass
@@ -107,9 +131,18 @@ def joint_predictor(job: JointJob) -> JointPredictor:
     return JointPredictor(conds, job.temperatures_C, job.laws, job.free, job.reference_temperature_C)
 
 
+def joint_optimum(job: JointJob) -> FitState:
+    """The joint fit of all conditions up to its optimum and uncertainty; its profiles follow as
+    jobs of their own (:func:`plyfit.fit.engine.profile_parameter`)."""
+    s = job.settings
+    return fit_to_optimum(joint_predictor(job), seed=s["seed"], n_starts=s.get("joint_starts", 0),
+                          robust=s["robust"], weights=s["weights"], uncertainty=True, profiles=s["profiles"],
+                          leave_one_rate_out=False)
+
+
 def fit_joint(job: JointJob) -> dict:
-    """The joint fit (``held_out`` None, with uncertainty and profiles) or the joint fit without
-    one condition and its prediction of that condition's curves."""
+    """The joint fit without one condition (``held_out``) and its prediction of that
+    condition's curves (with ``held_out`` None: the joint fit in one job, profiles included)."""
     s = job.settings
     pred = joint_predictor(job)
     full = job.held_out is None
@@ -199,23 +232,50 @@ def run_campaign(campaign: Campaign, *, settings: dict | None = None, workers: i
 
 
 def _condition_stage(pool, campaign, recs, s, tick, log, warnings, seconds) -> list[FitResult]:
-    """Stage 2: one fit per condition (jobs)."""
+    """Stage 2: one fit per condition, then its bootstrap chunks (jobs; module docstring)."""
     t1 = time.perf_counter()
     conds = campaign.conditions
     n = len(conds)
-    tick("per-condition fits", 0, n)
+    n_boot = int(s.get("interlayer_bootstrap", INTERLAYER_BOOTSTRAP) or 0)
+    chunks = bootstrap_chunks(n_boot)
+    total = n * (1 + len(chunks))
+    label = "per-condition fits" + (f" and interlayer bootstraps ({n_boot} h(x))" if chunks else "")
+    tick(label, 0, total)
     done = [0]
+    boots: dict[int, list] = {i: [] for i in range(n)}
 
-    def cond_done(i, res):
+    def then(key, value):
         done[0] += 1
-        log(f"condition {conds[i].label}: {len(recs[i])} recordings, RMSE {res.rmse_kPa:.3g} kPa"
-            f"{'' if res.converged else ' (NOT CONVERGED)'}, {res.seconds:.1f} s")
-        tick("per-condition fits", done[0], n)
+        i = key[1]
+        follow = []
+        if key[0] == "fit":
+            log(f"condition {conds[i].label}: {len(recs[i])} recordings, RMSE {value.rmse_kPa:.3g} kPa"
+                f"{'' if value.converged else ' (NOT CONVERGED)'}, {value.seconds:.1f} s")
+            if chunks and value.converged:
+                follow = [Task(("bootstrap", i, c), bootstrap_chunk, (value.problem, value.x, n_boot, s["seed"], idx))
+                          for c, idx in enumerate(chunks)]
+            else:
+                done[0] += len(chunks)                  # no bootstrap for this condition
+        else:
+            boots[i].append(value)
+            if len(boots[i]) == len(chunks):
+                log(f"condition {conds[i].label}: interlayer bootstrap over {n_boot} h(x), "
+                    f"{sum(b['seconds'] for b in boots[i]):.1f} s")
+        tick(label, done[0], total)
+        return follow
 
-    jobs = [(ConditionJob(c.label, c.card, r, s),) for c, r in zip(conds, recs)]
-    results = pool.map(fit_condition, jobs, on_done=cond_done)
-    for c, res in zip(conds, results):
+    order = sorted(range(n), key=lambda i: -len(recs[i]))      # longest first (stable)
+    got = pool.run([Task(("fit", i), fit_condition, (ConditionJob(conds[i].label, conds[i].card, recs[i], s),))
+                    for i in order], then)
+    results = []
+    for i, c in enumerate(conds):
+        res = got[("fit", i)]
+        parts = [got[("bootstrap", i, k)] for k in range(len(chunks)) if ("bootstrap", i, k) in got]
+        if parts:
+            apply_bootstrap(res, res.problem, n_boot, parts)
+        res.problem = None
         warnings += [f"condition {c.label}: {w}" for w in res.warnings]
+        results.append(res)
     seconds["conditions"] = time.perf_counter() - t1
     return results
 
@@ -243,33 +303,49 @@ def _law_stage(out: CampaignResult, log: Log) -> bool:
 
 
 def _joint_stage(pool, out: CampaignResult, tick, log: Log) -> None:
-    """Stage 4: the joint fit and the held-out refits, all independent jobs from the same start."""
+    """Stage 4: the joint fit (its optimum, then one job per profile) and the held-out refits,
+    all from the same start (module docstring)."""
     t2 = time.perf_counter()
     conds, s, series = out.campaign.conditions, out.settings, out.series
     base = JointJob([conds[i].card for i in series], [out.recordings[i] for i in series],
                     [conds[i].temperature_C for i in series], out.laws, s["free"], out.reference_temperature_C, s)
-    jobs = [base]
+    tasks = [Task(("joint",), joint_optimum, (base,))]
     if len(series) >= MIN_HELD_OUT:
-        jobs += [JointJob(**{**vars(base), "held_out": k}) for k in range(len(series))]
+        tasks += [Task(("held", k), fit_joint, (JointJob(**{**vars(base), "held_out": k}),))
+                  for k in range(len(series))]
     else:
         out.warnings.append(f"held-out predictions need at least {MIN_HELD_OUT} temperatures; skipped")
-    names = ["joint fit"] + [f"held-out {conds[series[k]].label}" for k in range(len(jobs) - 1)]
-    tick("joint fit and held-out", 0, len(jobs))
-    done = [0]
+    label = "joint fit and held-out"
+    count = {"done": 0, "total": len(tasks)}
+    tick(label, 0, count["total"])
+    names: list[str] = []
 
-    def joint_done(i, r):
-        done[0] += 1
-        what = (f"RMSE {r['result'].rmse_kPa:.3g} kPa" if r["held_out"] is None else
-                f"predicted RMSE {r['rmse_kPa_predicted']:.3g} kPa")
-        log(f"{names[i]}: {what}, {r['result'].seconds:.1f} s")
-        tick("joint fit and held-out", done[0], len(jobs))
+    def then(key, value):
+        count["done"] += 1
+        follow = []
+        if key[0] == "joint":
+            names.extend(profile_names(value))
+            inputs = profile_inputs(value)
+            follow = [Task(("profile", nm), profile_parameter, (inputs, nm)) for nm in names]
+            count["total"] += len(follow)
+            log(f"joint fit: optimum after {value.seconds:.1f} s; {len(follow)} profiles to go")
+        elif key[0] == "held":
+            log(f"held-out {conds[series[key[1]]].label}: predicted RMSE {value['rmse_kPa_predicted']:.3g} kPa, "
+                f"{value['result'].seconds:.1f} s")
+        tick(label, count["done"], count["total"])
+        return follow
 
-    res = pool.map(fit_joint, [(j,) for j in jobs], on_done=joint_done)
+    got = pool.run(tasks, then)
+    state = got[("joint",)]
+    prof, cost = finish_profiles(state, [got[("profile", nm)] for nm in names])
+    jr = finish_fit(state, prof, seconds=cost["seconds"], evaluations=cost["evaluations"])
+    jr.problem = None
+    log(f"joint fit: RMSE {jr.rmse_kPa:.3g} kPa, {jr.seconds:.1f} s")
     out.seconds["joint_and_held_out"] = time.perf_counter() - t2
-    out.joint = res[0]
+    out.joint = {"result": jr, "held_out": None}
     total_joint_intervals(out)
-    out.warnings += [f"joint fit: {w}" for w in res[0]["result"].warnings]
-    out.held_out = held_out_rows(out, res[1:])
+    out.warnings += [f"joint fit: {w}" for w in jr.warnings]
+    out.held_out = held_out_rows(out, [got[("held", k)] for k in range(len(tasks) - 1)])
 
 
 def total_joint_intervals(out: CampaignResult) -> None:

@@ -104,22 +104,29 @@ def block_bootstrap(inter: Interlayer, rng: np.random.Generator, length: int) ->
     return Interlayer(inter.h_m[idx], inter.weight[idx])
 
 
-def realisations(card, n: int, seed: int = 0) -> tuple[list[Interlayer], dict]:
-    """``n`` realisations of the card's h(x) and how they were made (module docstring)."""
+def realisations(card, n: int, seed: int = 0, indices=None) -> tuple[list[Interlayer], dict]:
+    """Realisations ``indices`` (default all, 0..n-1) of ``n`` of the card's h(x), and how the
+    ``n`` were made (module docstring). Realisation k is the same whichever others are asked
+    for (a generated one has its own seed; block bootstraps are drawn in order from one
+    generator, so the earlier ones are drawn and dropped)."""
     if n < 2:
         raise UsageError(f"--interlayer-bootstrap needs at least 2 realisations, got {n}")
+    idx = list(range(n)) if indices is None else [int(k) for k in indices]
+    if any(k < 0 or k >= n for k in idx):
+        raise UsageError(f"realisations {idx} are not all among 0..{n - 1}")
     path = None
     if getattr(card, "path", None) is not None and "interlayer" in card.raw:
         path = Path(card.path).parent / card.raw["interlayer"]["file"]
     settings = generator_settings(path) if path is not None else None
     if settings is not None:
         seeds = [BOOT_SEED + 1000 * int(seed) + k for k in range(n)]
-        return ([generate_interlayer(**settings, seed=s) for s in seeds],
+        return ([generate_interlayer(**settings, seed=seeds[k]) for k in idx],
                 {"method": "generator", "file": str(path), "settings": settings, "seeds": seeds})
     full = card.interlayer_full
     length = block_length(full.h_m)
     rng = np.random.default_rng(BOOT_SEED + int(seed))
-    return ([block_bootstrap(full, rng, length) for _ in range(n)],
+    drawn = [block_bootstrap(full, rng, length) for _ in range(max(idx, default=-1) + 1)]
+    return ([drawn[k] for k in idx],
             {"method": "block", "file": None if path is None else str(path), "block_points": length,
              "seed": BOOT_SEED + int(seed)})
 
@@ -137,36 +144,75 @@ def _with_interlayer(predictor, full: Interlayer):
 
 def interlayer_bootstrap(result, predictor, n: int, *, seed: int = 0, progress=None) -> dict:
     """Refit ``result`` over ``n`` realisations of h(x) and set ``result.ci95_total`` and
-    ``result.bootstrap`` (returned); see the module docstring for every decision."""
-    t0 = time.perf_counter()
-    problem = result.problem
-    if problem is None:
+    ``result.bootstrap`` (returned); see the module docstring for every decision.
+
+    The same as :func:`bootstrap_refits` over all realisations followed by
+    :func:`apply_bootstrap` -- which is how ``plyfit campaign`` spreads the refits of one fit
+    over several jobs (chunks of realisations) with the same numbers.
+    """
+    if result.problem is None:
         raise UsageError("the fit result carries no problem to refit")
-    inters, how = realisations(predictor.card, n, seed)
+    part = bootstrap_refits(result.problem, result.x, n, seed=seed, progress=progress, predictor=predictor)
+    return apply_bootstrap(result, result.problem, n, [part])
+
+
+def bootstrap_refits(problem, x, n: int, *, seed: int = 0, indices=None, progress=None,
+                     predictor=None) -> dict:
+    """The refits of realisations ``indices`` (default all) of ``n`` (module docstring,
+    "Refits"), started at ``x`` (the fit's optimum), on ``predictor`` (default the problem's)
+    moved to each h(x).
+
+    Each realisation has its own predictor, so its refit shares no model call with the others
+    (:func:`plyfit.fit.problem.solve_many` stacks per predictor): a realisation's refit is the
+    same number for number whichever other realisations run with it, and chunks of
+    realisations can run as separate jobs. Inputs are not changed. Returns ``indices``,
+    ``solutions`` (one :class:`~plyfit.fit.problem.Solution` each), ``realisations`` (how the
+    ``n`` were made), ``seconds``, ``evaluations`` and ``integrate_calls``.
+    """
+    t0 = time.perf_counter()
+    predictor = problem.predictor if predictor is None else predictor
+    idx = list(range(n)) if indices is None else [int(k) for k in indices]
+    inters, how = realisations(predictor.card, n, seed, idx)
     preds = [_with_interlayer(predictor, il) for il in inters]
     probs = [problem.on_predictor(p) for p in preds]
     tick = progress or (lambda label, done, total: None)
     label = f"interlayer bootstrap ({n} h(x))"
-    tick(label, 0, n)
+    k_done = len(idx)
+    tick(label, 0, k_done)
     t_round = time.perf_counter()
 
     def step(rounds, max_rounds, done):
         left = max_rounds - rounds
         eta = (time.perf_counter() - t_round) / max(rounds, 1) * left
-        tick(f"{label}, at most {eta:.0f} s left" if left and done < n else label, min(done, n - 1), n)
+        tick(f"{label}, at most {eta:.0f} s left" if left and done < k_done else label,
+             min(done, k_done - 1), k_done)
 
     # a relative cost decrease of 1e-4 is far below one unit of the profile scale (kappa s^2)
-    sols = solve_many(probs, [np.asarray(result.x)] * n, max_iter=MAX_ROUNDS, tol=1e-4, progress=step)
-    tick(label, n, n)
+    sols = solve_many(probs, [np.asarray(x)] * len(idx), max_iter=MAX_ROUNDS, tol=1e-4, progress=step)
+    tick(label, k_done, k_done)
+    return {"indices": idx, "solutions": sols, "realisations": how, "seconds": time.perf_counter() - t0,
+            "evaluations": sum(p.stats.get("evaluations", 0) for p in preds),
+            "integrate_calls": sum(p.stats.get("integrate_calls", 0) for p in preds)}
+
+
+def apply_bootstrap(result, problem, n: int, parts) -> dict:
+    """Set ``result.ci95_total`` and ``result.bootstrap`` (returned) from the
+    :func:`bootstrap_refits` ``parts`` (in any order) that together hold realisations 0..n-1."""
+    by = {k: s for part in parts for k, s in zip(part["indices"], part["solutions"])}
+    if sorted(by) != list(range(n)):
+        raise UsageError(f"the bootstrap parts hold realisations {sorted(by)}, not 0..{n - 1}")
+    sols = [by[k] for k in range(n)]
     penalty = 0.25 * problem.n * PENALTY_KPA ** 2
     ok = [k for k, s in enumerate(sols) if s.cost < penalty and np.all(np.isfinite(s.x))]
     X = np.array([sols[k].x for k in ok]) if ok else np.empty((0, problem.p))
     total, spread = _combine(result, problem, X)
-    evaluations = sum(p.stats.get("evaluations", 0) for p in preds)
-    calls = sum(p.stats.get("integrate_calls", 0) for p in preds)
+    evaluations = sum(part["evaluations"] for part in parts)
+    calls = sum(part["integrate_calls"] for part in parts)
+    seconds = sum(part["seconds"] for part in parts)
     result.ci95_total = total
     result.bootstrap = {
-        "n": n, "n_used": len(ok), "n_converged": sum(bool(s.success) for s in sols), "realisations": how,
+        "n": n, "n_used": len(ok), "n_converged": sum(bool(s.success) for s in sols),
+        "realisations": parts[0]["realisations"],
         "method": ("law of total variance in x (log value for log-scale parameters), each side: "
                    "sqrt(d_stat^2 + (q_h s_h)^2), s_h the RMS deviation of the refits from the fit, "
                    "q_h the Student-t 97.5 % quantile with n_used - 1 dof"),
@@ -174,10 +220,10 @@ def interlayer_bootstrap(result, predictor, n: int, *, seed: int = 0, progress=N
         "refits": [{"converged": bool(s.success), "used": k in ok, "cost": float(s.cost), "message": s.message,
                     "values": {nm: float(v) for nm, v in problem.values_of(s.x).items() if nm in problem.free}}
                    for k, s in enumerate(sols)],
-        "seconds": time.perf_counter() - t0, "evaluations": evaluations, "integrate_calls": calls,
+        "seconds": seconds, "evaluations": evaluations, "integrate_calls": calls,
     }
-    result.parts["interlayer_bootstrap"] = {"seconds": result.bootstrap["seconds"],
-                                            "evaluations": evaluations, "integrate_calls": calls}
+    result.parts["interlayer_bootstrap"] = {"seconds": seconds, "evaluations": evaluations,
+                                            "integrate_calls": calls}
     if len(ok) < n:
         result.warnings.append(f"interlayer bootstrap: the model failed in {n - len(ok)} of {n} refits; "
                                "they are left out of ci95_total")

@@ -40,6 +40,7 @@ How (decisions made here; details in the modules named):
 """
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass
@@ -73,6 +74,10 @@ POLISH_NFEV = 100
 POLISH_TOL = 1e-10
 
 ProgressFn = Callable[[str, int, int], None]
+
+
+def _silent(label: str, done: int, total: int) -> None:
+    """No progress (a module-level function: a FitState stays picklable)."""
 
 
 class _Part:
@@ -254,6 +259,42 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
         Called with every warning as it arises (the first ones before any model run); all
         are also in ``FitResult.warnings``.
     """
+    state = fit_to_optimum(predictor, recordings, free=free, seed=seed, n_starts=n_starts,
+                           n_refine=n_refine, robust=robust, init=init, weights=weights,
+                           uncertainty=uncertainty, profiles=profiles,
+                           leave_one_rate_out=leave_one_rate_out, progress=progress, warn=warn)
+    t0 = time.perf_counter()
+    prof = _profiles(state.run, state.unc, profiles)
+    return finish_fit(state, prof, seconds=time.perf_counter() - t0)
+
+
+@dataclass
+class FitState:
+    """A fit up to its optimum and the uncertainty there: what its profiles and the rest of
+    :func:`fit` need. :func:`fit` is ``fit_to_optimum`` -> profiles -> :func:`finish_fit`;
+    a caller that spreads the profiles over processes runs :func:`profile_parameter` once per
+    name of :func:`profile_names` (each a job of its own) and gives the results to
+    :func:`finish_fit`. Picklable when no ``progress``/``warn`` callbacks were given."""
+
+    run: _Run
+    unc: dict
+    sol: Solution
+    converged: bool
+    message: str
+    starts: list[dict]
+    paper: dict | None
+    options: dict          # seed, n_starts, n_refine, robust, init, profiles, leave_one_rate_out
+    evals0: int
+    seconds: float         # wall time up to here
+
+
+def fit_to_optimum(predictor: Predictor, recordings=None, *, free=None, seed: int = 0,
+                   n_starts: int = DEFAULT_STARTS, n_refine: int = DEFAULT_REFINE, robust: bool = False,
+                   init: str = "card", weights: str = "equal", uncertainty: bool = True,
+                   profiles: bool | Sequence[str] = True, leave_one_rate_out: bool = True,
+                   progress: ProgressFn | None = None, warn: Callable[[str], None] | None = None) -> FitState:
+    """The stages of :func:`fit` before the profiles (same arguments): rate information,
+    start, multi-start, convergence, uncertainty at the optimum."""
     t_start = time.perf_counter()
     run = _prepare(predictor, recordings, free, init, n_starts, n_refine, weights, progress)
     run.notify = warn
@@ -267,16 +308,84 @@ def fit(predictor: Predictor, recordings=None, *, free: str | Sequence[str] | No
             sol = _robust_refit(run, sol)
     converged, message = _convergence(run, sol)
     unc = _uncertainty(run, sol.x, need_jacobian=bool(uncertainty or profiles))
-    prof = _profiles(run, unc, profiles)
+    options = {"seed": seed, "n_starts": n_starts, "n_refine": n_refine, "robust": robust, "init": init,
+               "profiles": profiles, "leave_one_rate_out": leave_one_rate_out}
+    return FitState(run, unc, sol, converged, message, starts, paper, options, evals0,
+                    time.perf_counter() - t_start)
+
+
+def finish_fit(state: FitState, prof: dict[str, dict], *, seconds: float = 0.0,
+               evaluations: int = 0) -> FitResult:
+    """The stages of :func:`fit` after the profiles ``prof`` ({name: ProfileResult}, as
+    :func:`plyfit.fit.uncertainty.profiles` returns them): the parameter table, per-recording
+    rows, leave-one-rate-out refits, settings. ``seconds`` and ``evaluations``: what the
+    profiles cost where the state's counters did not see it (other processes)."""
+    t0 = time.perf_counter()
+    run, unc, o = state.run, state.unc, state.options
     table = _parameter_table(run, unc, prof)
     rows = _recording_rows(run, unc)
-    loro = _leave_one_rate_out(run, unc, rows) if leave_one_rate_out else []
-    settings = _settings(run, unc, seed=seed, n_starts=n_starts, n_refine=n_refine, robust=robust,
-                         init=init, profiled=bool(_profile_names(run, profiles)))
-    return _result(run, unc, table, rows, sol=sol, converged=converged, message=message,
-                   starts=starts, paper=paper, loro=loro, settings=settings,
-                   evaluations=int(run.stats.get("evaluations", 0)) - evals0,
-                   seconds=time.perf_counter() - t_start)
+    loro = _leave_one_rate_out(run, unc, rows) if o["leave_one_rate_out"] else []
+    settings = _settings(run, unc, seed=o["seed"], n_starts=o["n_starts"], n_refine=o["n_refine"],
+                         robust=o["robust"], init=o["init"], profiled=bool(_profile_names(run, o["profiles"])))
+    return _result(run, unc, table, rows, sol=state.sol, converged=state.converged, message=state.message,
+                   starts=state.starts, paper=state.paper, loro=loro, settings=settings,
+                   evaluations=int(run.stats.get("evaluations", 0)) - state.evals0 + int(evaluations),
+                   seconds=state.seconds + seconds + time.perf_counter() - t0)
+
+
+def profile_names(state: FitState) -> list[str]:
+    """The free parameters whose profiles :func:`fit` would compute (in its order)."""
+    problem = state.run.problem
+    return [n for n in _profile_names(state.run, state.options["profiles"]) if n in problem.free]
+
+
+def profile_inputs(state: FitState) -> dict:
+    """What :func:`profile_parameter` needs of a state (the problem and the uncertainty at the
+    optimum), smaller to send to another process than the whole state."""
+    unc = state.unc
+    return {"problem": state.run.problem, "x": unc["x"], "cost": unc["cost"], "se_x": unc["se_x"],
+            "scale_x": unc["cov"]["scale_x"], "q": unc["q"], "cov_x": unc["cov"]["cov_x"]}
+
+
+def profile_parameter(inputs: dict, name: str) -> dict:
+    """The profile of one free parameter (:func:`plyfit.fit.uncertainty.profiles` with that
+    parameter alone; ``inputs`` from :func:`profile_inputs`), on a copy of the problem whose
+    predictor counts its own evaluations, so that jobs running side by side -- in threads or
+    in this process -- neither share counters nor change the inputs. Returns ``profile`` (the
+    ProfileResult), ``seconds``, ``evaluations`` and ``integrate_calls``.
+
+    The two sides of the parameter advance in lockstep as in :func:`fit`; a parameter profiled
+    alone shares no stacked model call with the others' sides, so where two sides would have
+    shared one (sub-problems of at most 4 free parameters, whose finite-difference sets fit two
+    to a stacked call of :data:`plyfit.fit.batch.MAX_STACK`) its step count can differ from
+    the all-parameters lockstep at the level of the step rule.
+    """
+    t0 = time.perf_counter()
+    problem = copy.copy(inputs["problem"])
+    problem.predictor = problem.predictor.counting_copy()
+    j = problem.free.index(name)
+    prof = profile_intervals(problem, inputs["x"], inputs["cost"], [j], inputs["se_x"], inputs["scale_x"],
+                             inputs["q"], cov_x=inputs["cov_x"])
+    stats = problem.predictor.stats
+    return {"name": name, "profile": prof[name], "seconds": time.perf_counter() - t0,
+            "evaluations": int(stats.get("evaluations", 0)), "integrate_calls": int(stats.get("integrate_calls", 0))}
+
+
+def finish_profiles(state: FitState, parts: Sequence[dict]) -> tuple[dict, dict]:
+    """Merge :func:`profile_parameter` results (any order) into the {name: ProfileResult} of
+    :func:`finish_fit`, in :func:`profile_names` order, with the warnings and the ``profiles``
+    part that :func:`fit` records; returns (profiles, cost: seconds and evaluations)."""
+    by = {p["name"]: p for p in parts}
+    names = [n for n in profile_names(state) if n in by]
+    prof = {n: by[n]["profile"] for n in names}
+    run = state.run
+    if names:
+        d = run.parts.setdefault("profiles", {"seconds": 0.0, "evaluations": 0, "integrate_calls": 0})
+        for k in ("seconds", "evaluations", "integrate_calls"):
+            d[k] += sum(by[n][k] for n in names)
+        _profile_warnings(run, prof, state.unc["cost"])
+    return prof, {"seconds": sum(by[n]["seconds"] for n in names),
+                  "evaluations": sum(by[n]["evaluations"] for n in names)}
 
 
 # ----------------------------------------------------------------------------- the stages
@@ -300,7 +409,7 @@ def _prepare(predictor, recordings, free, init, n_starts, n_refine, weights, pro
     problem = FitProblem(predictor, active, names_free, weights=weights, robust=False)
     return _Run(predictor=predictor, problem=problem, active=active, names_free=names_free,
                 groups=groups, weights=weights, stats=stats, parts={}, warnings=[],
-                tick=progress or (lambda label, done, total: None))
+                tick=progress or _silent)
 
 
 def _check_rate_information(run: _Run) -> None:
@@ -463,13 +572,17 @@ def _profiles(run: _Run, unc: dict, profiles) -> dict[str, dict]:
         stage = _Stage(tick, "profiles", len(js))
         prof = profile_intervals(problem, unc["x"], cost, js, unc["se_x"], unc["cov"]["scale_x"],
                                  unc["q"], cov_x=unc["cov"]["cov_x"], progress=stage.update)
-        for name, pr in prof.items():
-            if pr.get("better") is not None:
-                run.warn(f"the profile of {name} found a lower cost than the fit "
-                                    f"({pr['better'][0]:.6g} < {cost:.6g}): the reported optimum "
-                                    "may be a local minimum")
+        _profile_warnings(run, prof, cost)
         stage.finish()
     return prof
+
+
+def _profile_warnings(run: _Run, prof: dict, cost: float) -> None:
+    for name, pr in prof.items():
+        if pr.get("better") is not None:
+            run.warn(f"the profile of {name} found a lower cost than the fit "
+                     f"({pr['better'][0]:.6g} < {cost:.6g}): the reported optimum "
+                     "may be a local minimum")
 
 
 def _parameter_table(run: _Run, unc: dict, prof: dict) -> dict:

@@ -20,6 +20,7 @@ stacks them into one ``integrate`` call (:mod:`plyfit.fit.batch`).
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, replace
 from typing import Callable, Sequence
@@ -164,6 +165,13 @@ class Predictor:
 
     def __call__(self, values: dict[str, float]) -> list[np.ndarray]:
         raise NotImplementedError
+
+    def counting_copy(self) -> "Predictor":
+        """A shallow copy (same recordings, grids, model) with counters of its own, for work
+        that runs beside other work on the same predictor (e.g. a profile job)."""
+        other = copy.copy(self)
+        other.stats = {"evaluations": 0, "integrate_calls": 0}
+        return other
 
     def predict_many(self, values_list: Sequence[dict[str, float]], active: Sequence[int] | None = None,
                      *, common_steps: bool = False, coarse: bool = False) -> list[list | None]:
