@@ -30,7 +30,18 @@ the time.
 
 Speed: the shipped sample campaign (33 recordings, default settings), serial and with
 2 workers; the documents must agree apart from date/command/execution. The machine is
-shared: the printed load average says how busy it was.
+shared: the printed load average says how busy it was, and every job is timed where it runs
+(wall clock and CPU time of its process; the pool is wrapped, the jobs are not changed), so
+that the figure can be judged under load:
+
+* per stage: jobs, the sum of their wall and CPU seconds, the longest job and the longest
+  chain of jobs that wait for each other (a condition's fit and its longest bootstrap chunk;
+  the joint optimum and its longest profile);
+* the parent's own time (loading, laws, combining: the wall time outside the stages' jobs);
+* ``ideal``: the two-worker wall time that the serial run's job times allow -- the jobs
+  replayed in the pool's order (first in, first out, follow-up jobs queued as their job
+  ends) on two idle workers, plus the parent's serial time (Amdahl). A measured speed-up
+  below it on a busy machine is the load's doing, not the job structure's.
 """
 from __future__ import annotations
 
@@ -235,21 +246,137 @@ def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0) 
     return rows
 
 
+def _timed(fn, args):
+    """A job run as the pool would, with its wall clock interval and its process's CPU time."""
+    t0, c0 = time.time(), time.process_time()
+    result = fn(*args)
+    return result, {"start": t0, "end": time.time(), "cpu": time.process_time() - c0, "pid": os.getpid()}
+
+
+class TimedPool:
+    """A plyfit.parallel pool whose jobs are timed (``log``: one entry per job, by key)."""
+
+    def __init__(self, inner):
+        self.inner, self.log, self.workers = inner, [], inner.workers
+
+    def _wrap(self, tasks):
+        from plyfit.parallel import Task
+        return [Task(t.key, _timed, (t.fn, t.args)) for t in (tasks or ())]
+
+    def run(self, tasks, then=None):
+        def th(key, value):
+            result, rec = value
+            self.log.append({"key": key, "submitted_after": list(pending.get(key, ())), **rec})
+            more = list((then(key, result) if then is not None else None) or ())
+            for t in more:
+                pending[t.key] = (key,)
+            return self._wrap(more)
+        pending: dict = {}
+        got = self.inner.run(self._wrap(tasks), th)
+        return {k: v[0] for k, v in got.items()}
+
+    def map(self, fn, argsets, on_done=None):
+        from plyfit.parallel import _map_by_run
+        return _map_by_run(self, fn, argsets, on_done)
+
+    def __enter__(self):
+        self.inner.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self.inner.__exit__(*exc)
+
+
+STAGES = {"fit": "conditions", "bootstrap": "conditions", "joint": "joint_and_held_out",
+          "held": "joint_and_held_out", "profile": "joint_and_held_out"}
+
+
+def _stage_rows(log: list[dict]) -> dict:
+    """Per stage: jobs, sum of wall and CPU seconds, longest job, longest chain (module docstring)."""
+    out = {}
+    for st in dict.fromkeys(STAGES.values()):
+        jobs = [r for r in log if STAGES[r["key"][0]] == st]
+        if not jobs:
+            continue
+        wall = {r["key"]: r["end"] - r["start"] for r in jobs}
+        chain = {}
+        for r in jobs:                                   # parents end before their follow-ups
+            up = r["submitted_after"]
+            chain[r["key"]] = wall[r["key"]] + (chain.get(up[0], wall.get(up[0], 0.0)) if up else 0.0)
+        out[st] = {"jobs": len(jobs), "wall": sum(wall.values()), "cpu": sum(r["cpu"] for r in jobs),
+                   "longest": max(wall.values()), "chain": max(chain.values()),
+                   "span": max(r["end"] for r in jobs) - min(r["start"] for r in jobs)}
+    return out
+
+
+def _replay(log: list[dict], workers: int) -> dict:
+    """Per stage: the wall time of the serial run's jobs on ``workers`` idle workers, in the
+    pool's order (FIFO; follow-ups queued when their job ends)."""
+    out = {}
+    for st in dict.fromkeys(STAGES.values()):
+        jobs = [r for r in log if STAGES[r["key"][0]] == st]
+        if not jobs:
+            continue
+        dur = {r["key"]: r["end"] - r["start"] for r in jobs}
+        kids: dict = {}
+        for r in jobs:
+            if r["submitted_after"]:
+                kids.setdefault(r["submitted_after"][0], []).append(r["key"])
+        queue = [r["key"] for r in jobs if not r["submitted_after"]]
+        free_at = [0.0] * workers
+        running = []                                     # (end, key)
+        t = 0.0
+        while queue or running:
+            while queue and min(free_at) <= t:
+                w = free_at.index(min(free_at))
+                k = queue.pop(0)
+                free_at[w] = t + dur[k]
+                running.append((free_at[w], k))
+            running.sort()
+            t, k = running.pop(0)
+            queue += kids.get(k, [])
+        out[st] = t
+    return out
+
+
 def speed(workers: int = 2) -> None:
+    import plyfit.campaign.run as run_mod
     path = ROOT / "sample_data" / "c_peek_campaign" / "campaign.yaml"
     camp = load_campaign(path)
-    times, docs = {}, {}
+    times, docs, logs, outs = {}, {}, {}, {}
+    real_open = run_mod.open_pool
     for w in (1, workers):
-        load = os.getloadavg()[0]
-        t0 = time.perf_counter()
-        out = run_campaign(camp, workers=w)
-        times[w] = time.perf_counter() - t0
+        pools = []
+        run_mod.open_pool = lambda *a, **k: pools.append(TimedPool(real_open(*a, **k))) or pools[-1]
+        try:
+            load = os.getloadavg()[0]
+            t0, c0 = time.perf_counter(), time.process_time()
+            out = run_campaign(camp, workers=w)
+            times[w], cpu_parent = time.perf_counter() - t0, time.process_time() - c0
+        finally:
+            run_mod.open_pool = real_open
+        logs[w], outs[w] = pools[0].log, out
         d = campaign_document(out, date="-", command="-")
         docs[w] = json.dumps({k: v for k, v in d.items() if k != "execution"}, sort_keys=True)
-        print(f"--workers {w}: {times[w]:.1f} s (load average before: {load:.2f}); stages "
-              + ", ".join(f"{k} {v:.1f} s" for k, v in out.seconds.items()), flush=True)
+        rows = _stage_rows(logs[w])
+        parent = times[w] - sum(out.seconds.get(st, 0.0) for st in rows)
+        print(f"--workers {w}: {times[w]:.1f} s (load average before: {load:.2f}; after: {os.getloadavg()[0]:.2f}); "
+              "stages " + ", ".join(f"{k} {v:.1f} s" for k, v in out.seconds.items()), flush=True)
+        for st, r in rows.items():
+            print(f"    {st}: {r['jobs']} jobs, wall {r['wall']:.1f} s (CPU {r['cpu']:.1f} s) summed, "
+                  f"longest job {r['longest']:.1f} s, longest chain {r['chain']:.1f} s; stage {out.seconds[st]:.1f} s")
+        job_cpu = sum(r["cpu"] for r in logs[w]) if w > 1 else 0.0
+        print(f"    parent outside the stages {parent:.1f} s; CPU: parent {cpu_parent:.1f} s"
+              + (f" + jobs {job_cpu:.1f} s" if w > 1 else " (all jobs included)"), flush=True)
+    rep = _replay(logs[1], workers)
+    parent1 = times[1] - sum(outs[1].seconds.get(st, 0.0) for st in rep)
+    ideal = parent1 + sum(rep.values())
+    print(f"ideal with {workers} idle workers from the serial run's job times: {ideal:.1f} s (parent {parent1:.1f} s + "
+          + " + ".join(f"{st} {v:.1f} s" for st, v in rep.items()) + f"), a speed-up of {times[1] / ideal:.2f}x")
     print(f"speed-up {times[1] / times[workers]:.2f}x with {workers} workers on {os.cpu_count()} cores; "
           f"documents identical: {docs[1] == docs[workers]}")
+    print(f"settings: " + ", ".join(f"{k} {outs[1].settings[k]}" for k in ("starts", "segments", "grid_points",
+                                                                          "interlayer_bootstrap", "profiles")))
 
 
 def main() -> None:
@@ -261,7 +388,9 @@ def main() -> None:
     ap.add_argument("--speed", action="store_true")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args()
-    print(f"plyfit campaign benchmark; plan {PLAN}; {FIT.strip()}; cpu count {os.cpu_count()}", flush=True)
+    print(f"plyfit campaign benchmark; cpu count {os.cpu_count()}", flush=True)
+    if a.coverage:
+        print(f"coverage: plan {PLAN}; {FIT.strip()}", flush=True)
     if a.coverage:
         a.results.parent.mkdir(parents=True, exist_ok=True)
         coverage(a.coverage, a.scenarios.split(","), a.results, a.seed_offset)

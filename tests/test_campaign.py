@@ -186,14 +186,47 @@ def test_json_without_out_prints_campaign_json_and_writes_nothing(tiny, serial):
     assert sorted(p.name for p in tiny.parent.iterdir()) == before
 
 
+def _steady(obj):
+    """A written document without what says when, how and how fast it was made (dates, the
+    command line, execution, wall-clock seconds)."""
+    if isinstance(obj, dict):
+        return {k: _steady(v) for k, v in obj.items() if k not in VOLATILE + ("created", "seconds")}
+    if isinstance(obj, list):
+        return [_steady(v) for v in obj]
+    return obj
+
+
+def assert_same_folders(a: Path, b: Path) -> int:
+    """Every file of two output folders the same: JSON and YAML apart from :func:`_steady`'s
+    keys, everything else (CSV, PNG) byte for byte. Returns the number of files compared."""
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    for f in files:
+        x, y = (a / f).read_bytes(), (b / f).read_bytes()
+        if f.suffix == ".json":
+            x, y = (json.dumps(_steady(json.loads(v))) for v in (x, y))
+        elif f.suffix == ".yaml":
+            x, y = (json.dumps(_steady(yaml.safe_load(v))) for v in (x, y))
+        assert x == y, f
+    return len(files)
+
+
 def test_workers_2_gives_identical_results(tiny, serial):
+    """Every written file is the same with --workers 2 -- the jobs are finer than one per
+    condition: a condition's bootstrap refits run in chunks of BOOTSTRAP_CHUNK realisations,
+    the joint fit's profiles one job per unknown."""
+    from plyfit.campaign.run import BOOTSTRAP_CHUNK
     out2 = tiny.parent / "out2"
     rc, so, se = run(["campaign", tiny, "--out", out2, "--workers", "2", "-q"])
     assert rc == 0, se
     assert json.dumps(_doc(out2)) == json.dumps(_doc(serial[0]))
-    for f in ("laws.csv", "conditions.csv", "curves.csv", "conditions/T385/parameters.csv",
-              "conditions/T385/curves.csv"):
-        assert (out2 / f).read_bytes() == (serial[0] / f).read_bytes(), f
+    assert assert_same_folders(serial[0], out2) >= 20
+    doc = _doc(out2)
+    for c in doc["conditions"]:                # the split jobs were there to compare
+        boot = json.loads((out2 / c["folder"] / "fit.json").read_text())["interlayer_bootstrap"]
+        assert boot["n"] > BOOTSTRAP_CHUNK and boot["n_used"] == boot["n"] == len(boot["refits"])
+    methods = [p["ci95_method"] for p in doc["joint"]["parameters"].values()]
+    assert len(methods) >= 4 and all(m == "profile+interlayer" for m in methods)
 
 
 @pytest.mark.slow
@@ -205,6 +238,7 @@ def test_dask_local_cluster_gives_identical_results(tiny, serial):
         rc, so, se = run(["campaign", tiny, "--out", out3, "--scheduler", cluster.scheduler_address, "-q"])
     assert rc == 0, se
     assert json.dumps(_doc(out3)) == json.dumps(_doc(serial[0]))
+    assert_same_folders(serial[0], out3)
     assert json.loads((out3 / "campaign.json").read_text())["execution"]["scheduler"] == cluster.scheduler_address
 
 
@@ -322,6 +356,11 @@ def test_dask_pool_initializer_order_and_errors():
             with pytest.raises(RecordingError) as ei:
                 pool.map(_add_offset, [(1,), (-1,)])
             assert str(ei.value) == "f.csv:3: negative"
+            from test_parallel import _follow_ups
+            got, seen = _follow_ups(pool)            # tasks that make tasks, on the cluster
+            assert got == {**{("fit", i): i * i for i in range(3)},
+                           **{("boot", i, j): (i * i + j) ** 2 for i in range(3) for j in range(2)}}
+            assert all(seen.index(("fit", i)) < seen.index(("boot", i, 0)) for i in range(3))
 
 
 def test_diagnose_scheduler_option_fails_fast(tmp_path, monkeypatch):

@@ -330,6 +330,41 @@ def test_poor_card_values_on_the_real_model(peek_card):
     assert max(abs(e) for e in rel_err(res, truth).values()) < 0.01
 
 
+def test_profiles_as_jobs_of_their_own_give_the_fit_s_intervals(peek_card):
+    """plyfit campaign profiles its joint fit one parameter per job: fit_to_optimum, then
+    profile_parameter per name (in other processes: pickled; in any order), then finish_fit.
+    The result must not depend on the order, the jobs must not touch the state they are given,
+    and it must be fit()'s up to the profiles' own stopping rule (|z - q| <= 0.05 q, i.e. a few
+    per cent of each half-width): profiled alone, a parameter's sides may get another stacked
+    step count than beside the other parameters' sides."""
+    import pickle
+    from plyfit.fit.engine import finish_fit, finish_profiles, fit_to_optimum, profile_inputs, profile_parameter
+    recs = synthetic_recordings(peek_card, peek_card.parameters, plan=((5.0, 1), (25.0, 1), (125.0, 1)),
+                                travel_mm=1.5, white_kPa=0.2, ar_kPa=0.3, rho=0.95, seed=4)
+    kw = dict(n_starts=0, leave_one_rate_out=False)
+    whole = fit(BasePredictor(peek_card, recs, segments=8, grid_points=40), **kw)
+    trip = lambda o: pickle.loads(pickle.dumps(o))   # noqa: E731 - what a process pool does
+
+    def split(order):
+        state = trip(fit_to_optimum(BasePredictor(peek_card, recs, segments=8, grid_points=40), **kw))
+        counts = dict(state.run.stats)
+        inputs = profile_inputs(state)
+        parts = [trip(profile_parameter(inputs, n)) for n in order]
+        assert state.run.stats == counts and parts[0]["evaluations"] > 0   # the jobs counted on copies
+        prof, cost = finish_profiles(state, parts)
+        return finish_fit(state, prof, seconds=cost["seconds"], evaluations=cost["evaluations"])
+
+    a, b = split(list(NAMES)), split(list(NAMES)[::-1])
+    assert a.ci95 == b.ci95 and a.n_evaluations == b.n_evaluations and a.warnings == b.warnings
+    assert a.values == whole.values and a.stderr == whole.stderr and a.warnings == whole.warnings
+    assert a.ci95_method == whole.ci95_method and set(a.ci95_method.values()) == {"profile"}
+    assert a.parts["profiles"]["evaluations"] > 0
+    for s in whole.specs:
+        x = s.to_x(whole.values[s.name])
+        for side, (u, v) in enumerate(zip(a.ci95[s.name], whole.ci95[s.name])):
+            assert abs(s.to_x(u) - s.to_x(v)) <= 0.05 * abs(s.to_x(v) - x), (s.name, side, u, v)
+
+
 # --------------------------------------------------------------------------- options and flags
 
 def test_free_subset_keeps_the_others_fixed(peek_card):

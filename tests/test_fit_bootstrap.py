@@ -115,3 +115,39 @@ def test_total_interval_covers_the_truth_on_a_fixed_subset_of_the_coverage_study
         for n in NAMES:
             lo, hi = res.ci95_total[n]
             assert lo <= truth[n] <= hi, (seed, n, res.ci95_total[n])
+
+
+def _strip_seconds(boot: dict) -> dict:
+    return {k: v for k, v in boot.items() if k != "seconds"}
+
+
+def test_refits_in_chunks_of_realisations_are_the_refits_of_all_at_once(peek_card):
+    """plyfit campaign runs a fit's bootstrap as jobs of a few realisations each: every
+    realisation's refit must be the same number for number whichever others run with it, and
+    the combined bootstrap the same as one call over all (as plyfit fit makes it)."""
+    import copy
+    from test_fit_synth import synthetic_recordings
+    from plyfit.fit import BasePredictor, fit
+    from plyfit.fit.bootstrap import apply_bootstrap, bootstrap_refits, interlayer_bootstrap
+    recs = synthetic_recordings(peek_card, peek_card.parameters, plan=((5.0, 1), (25.0, 1), (125.0, 1)),
+                                travel_mm=1.5, white_kPa=0.2, ar_kPa=0.3, rho=0.95, seed=4)
+    pred = BasePredictor(peek_card, recs, segments=8, grid_points=40)
+    res = fit(pred, n_starts=0, profiles=False, leave_one_rate_out=False)
+    n = 5
+    whole = copy.deepcopy(res)
+    boot_whole = interlayer_bootstrap(whole, pred, n, seed=1)
+    parts = [bootstrap_refits(res.problem, res.x, n, seed=1, indices=ix) for ix in ([3, 4], [0], [1, 2])]
+    one = bootstrap_refits(res.problem, res.x, n, seed=1)
+    by = {k: s for p in parts for k, s in zip(p["indices"], p["solutions"])}
+    for k, s in enumerate(one["solutions"]):
+        assert np.array_equal(by[k].x, s.x) and by[k].cost == s.cost and by[k].message == s.message, k
+    xs = np.array([s.x for s in one["solutions"]])
+    assert np.all(np.ptp(xs, axis=0) > 0)          # other h(x), other estimates: the check is not vacuous
+    chunked = copy.deepcopy(res)
+    boot_chunked = apply_bootstrap(chunked, chunked.problem, n, parts[::-1])
+    assert json.dumps(_strip_seconds(boot_chunked), default=str) == json.dumps(_strip_seconds(boot_whole), default=str)
+    assert chunked.ci95_total == whole.ci95_total and chunked.warnings == whole.warnings
+    assert chunked.parts["interlayer_bootstrap"]["evaluations"] == whole.parts["interlayer_bootstrap"]["evaluations"]
+    assert res.bootstrap is None and res.ci95_total is None       # the refits do not change their inputs
+    with pytest.raises(Exception, match="not 0..4"):
+        apply_bootstrap(copy.deepcopy(res), res.problem, n, parts[:2])

@@ -80,6 +80,42 @@ def test_results_come_in_task_order_with_any_worker_count():
     assert [r[0] for r in again] == [0, 1, 2]
 
 
+def _square(x):
+    return x * x
+
+
+def _follow_ups(pool):
+    """Three tasks, each making two follow-ups from its result (as a campaign's condition fit
+    makes its bootstrap jobs); returns the results and the order ``then`` saw the keys in."""
+    from plyfit.parallel import Task
+    seen = []
+
+    def then(key, result):
+        seen.append(key)
+        if key[0] == "fit":
+            return [Task(("boot", key[1], j), _square, (result + j,)) for j in range(2)]
+        return None
+
+    return pool.run([Task(("fit", i), _square, (i,)) for i in range(3)], then), seen
+
+
+def test_run_queues_the_tasks_that_finished_tasks_make_and_finds_results_by_key():
+    from plyfit.parallel import Task
+    want = {("fit", i): i * i for i in range(3)}
+    want.update({("boot", i, j): (i * i + j) ** 2 for i in range(3) for j in range(2)})
+    with open_pool(1) as serial:
+        got1, seen1 = _follow_ups(serial)
+    with open_pool(2) as pool:
+        got2, seen2 = _follow_ups(pool)
+        with pytest.raises(ValueError, match="given twice"):
+            pool.run([Task("k", _square, (1,)), Task("k", _square, (2,))])
+    assert got1 == want and got2 == want
+    # serially: first in, first out -- the follow-ups wait behind the tasks given first
+    assert seen1 == [("fit", 0), ("fit", 1), ("fit", 2)] + [("boot", i, j) for i in range(3) for j in range(2)]
+    assert sorted(seen2) == sorted(want)
+    assert all(seen2.index(("fit", i)) < seen2.index(("boot", i, j)) for i in range(3) for j in range(2))
+
+
 def test_a_failing_task_raises_its_own_error_and_stops_the_workers():
     pool = ProcessPool(2)
     pids = [p.pid for p in pool._procs]
