@@ -309,15 +309,16 @@ def _stage_rows(log: list[dict]) -> dict:
     return out
 
 
-def _replay(log: list[dict], workers: int) -> dict:
+def _replay(log: list[dict], workers: int, cpu: bool = False) -> dict:
     """Per stage: the wall time of the serial run's jobs on ``workers`` idle workers, in the
-    pool's order (FIFO; follow-ups queued when their job ends)."""
+    pool's order (FIFO; follow-ups queued when their job ends); ``cpu``: each job lasting its
+    CPU time (what it would take without other processes on its core)."""
     out = {}
     for st in dict.fromkeys(STAGES.values()):
         jobs = [r for r in log if STAGES[r["key"][0]] == st]
         if not jobs:
             continue
-        dur = {r["key"]: r["end"] - r["start"] for r in jobs}
+        dur = {r["key"]: (r["cpu"] if cpu else r["end"] - r["start"]) for r in jobs}
         kids: dict = {}
         for r in jobs:
             if r["submitted_after"]:
@@ -368,11 +369,14 @@ def speed(workers: int = 2) -> None:
         job_cpu = sum(r["cpu"] for r in logs[w]) if w > 1 else 0.0
         print(f"    parent outside the stages {parent:.1f} s; CPU: parent {cpu_parent:.1f} s"
               + (f" + jobs {job_cpu:.1f} s" if w > 1 else " (all jobs included)"), flush=True)
-    rep = _replay(logs[1], workers)
-    parent1 = times[1] - sum(outs[1].seconds.get(st, 0.0) for st in rep)
-    ideal = parent1 + sum(rep.values())
-    print(f"ideal with {workers} idle workers from the serial run's job times: {ideal:.1f} s (parent {parent1:.1f} s + "
-          + " + ".join(f"{st} {v:.1f} s" for st, v in rep.items()) + f"), a speed-up of {times[1] / ideal:.2f}x")
+    parent1 = times[1] - sum(outs[1].seconds.get(st, 0.0) for st in _stage_rows(logs[1]))
+    for cpu in (False, True):
+        rep = _replay(logs[1], workers, cpu=cpu)
+        ideal = parent1 + sum(rep.values())
+        base = parent1 + sum(r["cpu"] if cpu else r["end"] - r["start"] for r in logs[1])
+        print(f"ideal with {workers} idle workers from the serial run's job {'CPU' if cpu else 'wall'} times: "
+              f"{ideal:.1f} s (parent {parent1:.1f} s + " + " + ".join(f"{st} {v:.1f} s" for st, v in rep.items())
+              + f") against {base:.1f} s serial: {base / ideal:.2f}x")
     print(f"speed-up {times[1] / times[workers]:.2f}x with {workers} workers on {os.cpu_count()} cores; "
           f"documents identical: {docs[1] == docs[workers]}")
     print(f"settings: " + ", ".join(f"{k} {outs[1].settings[k]}" for k in ("starts", "segments", "grid_points",

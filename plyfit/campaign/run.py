@@ -21,8 +21,8 @@ Stages (each a function below):
    conditions' *total* covariance (statistical + interlayer bootstrap, jointly over the
    conditions refitted on the same h(x) realisations:
    :func:`plyfit.campaign.laws.stacked_covariance`).
-4. :func:`fit_joint` (one job for the joint fit, one per held-out condition, all independent)
-   -- the joint fit of all conditions with the law parameters as unknowns
+4. :func:`joint_optimum` and :func:`fit_joint` (one job for the joint fit, one per held-out
+   condition, all independent) -- the joint fit of all conditions with the law parameters as unknowns
    (:class:`~plyfit.campaign.joint.JointPredictor`), its intervals from the same uncertainty
    machinery; and for every condition the joint fit without it, which predicts its curves.
    All joint fits start from the laws of stage 3. The joint fit's intervals are its profile
@@ -30,7 +30,11 @@ Stages (each a function below):
    the law unknowns (:func:`total_joint_intervals`). The joint fit is one job up to its
    optimum (:func:`joint_optimum`) and then one job per profiled unknown
    (:func:`plyfit.fit.engine.profile_parameter`), finished here
-   (:func:`plyfit.fit.engine.finish_fit`).
+   (:func:`plyfit.fit.engine.finish_fit`) -- serially too, so that every run does the same.
+   A profile computed alone shares no stacked model call with the other unknowns' profiles;
+   with at most 5 unknowns (where two profile sides fit in one stacked call) its step count,
+   and so its interval, can differ from the all-in-lockstep profiles of
+   :func:`plyfit.fit.fit` within the profiles' stopping rule (|z - q| <= 0.05 q).
 
 Every job is computed by the same code from the same inputs wherever it runs, and the jobs
 are the same whatever runs them: one :func:`plyfit.parallel.open_pool` runs them serially, in
@@ -123,7 +127,7 @@ class JointJob:
     free: list[str]
     reference_temperature_C: float
     settings: dict
-    held_out: int | None = None     # index of the condition left out (None: the joint fit)
+    held_out: int | None = None     # index of the condition left out (None: the joint fit, joint_optimum)
 
 
 def joint_predictor(job: JointJob) -> JointPredictor:
@@ -141,26 +145,23 @@ def joint_optimum(job: JointJob) -> FitState:
 
 
 def fit_joint(job: JointJob) -> dict:
-    """The joint fit without one condition (``held_out``) and its prediction of that
-    condition's curves (with ``held_out`` None: the joint fit in one job, profiles included)."""
+    """The joint fit without condition ``job.held_out`` (no uncertainty: only its values are
+    used) and its prediction of that condition's curves."""
     s = job.settings
     pred = joint_predictor(job)
-    full = job.held_out is None
-    held = [] if full else list(range(pred.offsets[job.held_out],
-                                      pred.offsets[job.held_out] + len(job.recordings[job.held_out])))
+    k = job.held_out
+    held = list(range(pred.offsets[k], pred.offsets[k] + len(job.recordings[k])))
     active = [i for i in range(len(pred.recordings)) if i not in held]
     res = fit(pred, active, seed=s["seed"], n_starts=s.get("joint_starts", 0), robust=s["robust"],
-              weights=s["weights"], uncertainty=full, profiles=full and s["profiles"],
-              leave_one_rate_out=False)
+              weights=s["weights"], uncertainty=False, profiles=False, leave_one_rate_out=False)
     res.problem = None
-    out = {"result": res, "held_out": job.held_out}
-    if not full:
-        p = pred.predict_many([res.values], held)[0]
-        out["predicted_kPa"] = None if p is None else [np.asarray(p[i]) for i in held]
-        meas = [pred.grids[i].measured_median_kPa if s["robust"] else pred.grids[i].measured_kPa for i in held]
-        out["rmse_kPa_predicted"] = (float("nan") if p is None else
-                                     _rmse([m - q for m, q in zip(meas, out["predicted_kPa"])]))
-        out["condition_values"] = pred.condition_values(res.values)[job.held_out]
+    out = {"result": res, "held_out": k}
+    p = pred.predict_many([res.values], held)[0]
+    out["predicted_kPa"] = None if p is None else [np.asarray(p[i]) for i in held]
+    meas = [pred.grids[i].measured_median_kPa if s["robust"] else pred.grids[i].measured_kPa for i in held]
+    out["rmse_kPa_predicted"] = (float("nan") if p is None else
+                                 _rmse([m - q for m, q in zip(meas, out["predicted_kPa"])]))
+    out["condition_values"] = pred.condition_values(res.values)[k]
     return out
 
 
