@@ -23,12 +23,21 @@ its noise level measured from the data themselves:
    ratios of a few at the low end of the band, as 0.15 kPa "oscillations" on 30 kPa curves).
    Reported: period, amplitude, the rates where it shows, where it starts (its envelope first
    reaching half its maximum).
-2. **Consistent small misfit (omnibus).** sum z^2 over the cells of the map is compared with
-   chi^2 on the number of cells (the cells' z are standardised on the fixed yardstick: noise
-   from each curve's fast part and autocorrelation, specimen scatter from replicates, the
-   card's h(x) realisation error); significant when its tail probability is below
-   :data:`ALPHA_OMNIBUS` and the cells with |z| >= 2 lean one way in one phase at two or more
-   rates. Those cells are then the flagged cells of the selection.
+2. **Consistent small misfit (omnibus).** Q = sum z^2 over the cells of the map (the cells'
+   z are standardised on the fixed yardstick: noise from each curve's fast part and
+   autocorrelation, specimen scatter from replicates, the card's h(x) realisation error).
+   The cells are correlated under "no misfit" (:mod:`plyfit.diagnose.locate`, correlation
+   between cells: a specimen's deviation moves all its phases, the model's own h(x) error
+   moves all cells in a few patterns), so Q is not chi^2 on the number of cells: with R the
+   cells' correlation matrix, Q ~ c chi^2_nu with c = tr(R^2)/tr(R) and nu = tr(R)^2/tr(R^2)
+   (Satterthwaite: mean and variance of Q matched; nu is the effective number of independent
+   cells, ``effective_dof``, typically 4 of 23 with the h(x) bootstrap). Significant when
+   its tail probability is below :data:`ALPHA_OMNIBUS` and the cells with |z| >= 2 lean one
+   way in one phase at two or more rates. Those cells are then the flagged cells of the
+   selection. Counting the 23 cells as independent (as before) read the slow, replicate-
+   consistent residual of clean series as structure: 2 of the 3 false alarms on 74 clean
+   series of the power study (sum z^2 of 51-60 on 23 cells, p < 1e-3 as independent,
+   p = 0.03-0.06 with nu = 4-5).
 
 The noise levels used are reported with the test (``noise``): per recording the s.d. of the
 fast part of the *measured* curve (a running-median residual, model-free), the s.d. of the
@@ -157,13 +166,27 @@ def _onset(recs, ratios, f) -> float:
     return float(np.median(starts)) if starts else float("nan")
 
 
+def effective_chi2(R, n: int) -> tuple[float, float]:
+    """(c, nu) of the Satterthwaite approximation sum z^2 ~ c chi^2_nu for z ~ N(0, R):
+    c = tr(R^2)/tr(R), nu = tr(R)^2/tr(R^2) (the first two moments matched); (1, n) when
+    the cells are independent or R is unknown."""
+    if R is None or np.size(R) == 0 or np.shape(R) != (n, n):
+        return 1.0, float(n)
+    R = np.asarray(R, float)
+    tr, tr2 = float(np.trace(R)), float(np.sum(R * R.T))
+    if not (tr > 0 and tr2 > 0):
+        return 1.0, float(n)
+    return tr2 / tr, tr * tr / tr2
+
+
 def omnibus_test(mp) -> dict:
     """Test 2 of the module docstring on a mismatch map."""
     z = np.array([c.z for c in mp.cells], float)
     if z.size == 0:
         return {"tested": False, "significant": False}
     chi2 = float(np.sum(z * z))
-    p = float(stats.chi2.sf(chi2, z.size))
+    scale, dof = effective_chi2(mp.info.get("z_corr"), z.size)
+    p = float(stats.chi2.sf(chi2 / scale, dof))
     members = []
     by_phase: dict[str, list] = {}
     for c in mp.cells:
@@ -175,7 +198,7 @@ def omnibus_test(mp) -> dict:
             if len({round(c.rate_mm_min, 6) for c in same}) >= 2:
                 members += same
     return {"tested": True, "significant": bool(p < ALPHA_OMNIBUS and members), "p_value": p,
-            "chi2": chi2, "dof": int(z.size),
+            "chi2": chi2, "dof": int(z.size), "effective_dof": dof, "scale": scale,
             "cells": [{"rate_mm_min": round(c.rate_mm_min, 6), "phase": c.phase,
                        "mean_residual_kPa": round(c.mean_residual_kPa, 4), "z": round(c.z, 3)}
                       for c in sorted(members, key=lambda c: -abs(c.z))],

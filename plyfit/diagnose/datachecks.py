@@ -15,7 +15,16 @@ reported under their effect names even where the model already follows the data:
   should be zero. Per recording: the mean and its
   standard error from the effective sample size (integrated autocorrelation time); pooled
   over recordings like t_r. Reported when the pooled 95 % interval excludes 0 and the
-  offset is at least 0.1 kPa (0.5 N on two 50 x 50 mm interfaces).
+  offset is at least 0.1 kPa (0.5 N on two 50 x 50 mm interfaces). Only holds *at rest*
+  count (:func:`hold_at_rest`): a stress that rises over the hold significantly (its
+  least-squares trend against a standard error from the effective sample size, Student-t
+  95 %) and faster than any zero drift of the catalogue (:data:`DRIFT_MAX_KPA_PER_MIN`)
+  means the ply already moves there -- a file that starts inside an actuator's start-up,
+  where motion is detected only once d(t) leaves the noise, puts the first samples of the
+  load build-up (tau_y and the rising viscous stress, 2-4 kPa) before the detected start;
+  read as a zero offset they were a confident wrong ``load_offset``. Such holds are listed
+  (``holds_not_at_rest``) and not used; with none at rest the file counts as one without
+  samples before motion (a model-fitted offset is then ambiguous with tau_y).
 
 Evidence (the ``evidence`` block of a finding): ``delta_aic_eff`` compares the check's two
 models (with/without the effect) with the effective sample size of the residuals;
@@ -35,6 +44,9 @@ from ..fit.uncertainty import integrated_autocorrelation_time
 
 RAMP_WINDOW = 0.2
 OFFSET_MIN_KPA = 0.1
+#: The steepest zero drift a hold at rest may show: the load_offset effect's bound on its
+#: drift (plyfit/diagnose/effects/load_offset.py), kPa/min.
+DRIFT_MAX_KPA_PER_MIN = 20.0
 
 
 def _ramp_d(t, v, t0, tr):
@@ -153,16 +165,57 @@ def check_actuator_ramp(recordings: Sequence) -> dict | None:
     return out
 
 
+def _hold(rec):
+    """(time, stress) of the earliest 75 % of a recording's samples before motion (the last
+    samples before the detected start may already carry load: motion is detected only once
+    d exceeds the noise), or None when there are fewer than 5."""
+    pre = getattr(rec, "pre_motion", None)
+    if not pre or len(pre.get("shear_stress_kPa", ())) < 5:
+        return None
+    y = np.asarray(pre["shear_stress_kPa"], float)
+    t = np.asarray(pre.get("time_s", np.arange(y.size)), float)
+    k = max(5, int(0.75 * y.size))
+    return t[:k], y[:k]
+
+
+def hold_at_rest(rec) -> dict | None:
+    """Whether a recording's samples before motion are at rest (module docstring): the
+    stress trend over the hold (least squares, standard error from the effective sample
+    size) is not significant or no steeper than the largest load-cell drift of the
+    catalogue (:data:`DRIFT_MAX_KPA_PER_MIN`). None without such samples."""
+    h = _hold(rec)
+    if h is None:
+        return None
+    t, y = h
+    span = float(t[-1] - t[0])
+    if not span > 0:
+        return {"at_rest": True, "trend_kPa_per_min": 0.0, "t": 0.0}
+    b, c = np.polyfit(t, y, 1)
+    r = y - (b * t + c)
+    tau = integrated_autocorrelation_time(r)
+    n_eff = max(y.size / tau, 3.0)
+    s2 = float(r @ r) / max(y.size - 2, 1)
+    se = math.sqrt(s2 * tau / float(np.sum((t - t.mean()) ** 2)))
+    tstat = abs(b) / se if se > 0 else float("inf")
+    q = float(_stats.t.ppf(0.975, max(n_eff - 2.0, 1.0)))
+    steep = abs(b) * 60.0 > DRIFT_MAX_KPA_PER_MIN
+    return {"at_rest": not (tstat > q and steep), "trend_kPa_per_min": float(b * 60.0), "t": float(tstat)}
+
+
 def check_load_offset(recordings: Sequence) -> dict | None:
-    rows = []
+    rows, moving = [], []
     for r in recordings:
-        pre = getattr(r, "pre_motion", None)
-        if not pre or len(pre.get("shear_stress_kPa", ())) < 5:
+        h = _hold(r)
+        if h is None:
             continue
-        y = np.asarray(pre["shear_stress_kPa"], float)
-        # The last samples before the detected start may already carry load (motion is
-        # detected only once d exceeds the noise): use the earliest 75 % of the hold.
-        y = y[: max(5, int(0.75 * y.size))]
+        rest = hold_at_rest(r)
+        if not rest["at_rest"]:
+            # the stress rises before the detected start of motion: the ply is already
+            # moving (e.g. inside an actuator's start-up), so these samples do not measure the
+            # load-cell zero
+            moving.append({"file": r.source, "trend_kPa_per_min": rest["trend_kPa_per_min"]})
+            continue
+        y = h[1]
         m = float(np.mean(y))
         tau = integrated_autocorrelation_time(y - m)
         se = float(np.std(y, ddof=1) * math.sqrt(tau / y.size))
@@ -187,7 +240,8 @@ def check_load_offset(recordings: Sequence) -> dict | None:
             "parameters": {"offset_kPa": {"value": m, "ci95": [lo, hi]}},
             "evidence": {"delta_aic_eff": float(daic), "held_out_rmse_before": float(before),
                          "held_out_rmse_after": after, "unit": "kPa",
-                         "source": "recordings: stress logged before the ply moves"},
+                         "source": "recordings: stress logged before the ply moves",
+                         **({"holds_not_at_rest": moving} if moving else {})},
             "per_recording": [{k: v for k, v in x.items() if k != "y"} for x in rows]}
 
 

@@ -54,6 +54,20 @@ Significance of a cell (rate group g, phase c) -- decided here, see also the REA
   the same way with |z_row| >= 2: one specimen can be an outlier (in the calibration runs a
   single 40 mm/min start-up was 25 % stiffer than its neighbours), and an effect of the
   catalogue shows at more than one rate.
+* Correlation between cells (for the omnibus test of :mod:`plyfit.diagnose.adequacy` and the
+  flagged-cell test of the selection; ``MismatchMap.info["z_corr"]``): the cells of a map
+  are not independent pieces of evidence. A specimen's deviation (its level, its own h(x))
+  moves all phases of its curve -- the correlation between phases is measured from the
+  replicates' deviations from their rate's mean (pooled over rates, shrunk towards the h(x)
+  bootstrap's correlation between the phases of one rate with the weight of 6 degrees of
+  freedom; ``MismatchMap.phase_corr``, fixed with the yardstick) -- and the model's own
+  realisation error is one h(x) for every cell: its correlation between all cells is the
+  bootstrap's. Noise is independent between cells (disjoint bins). The residual of a
+  baseline fit to clean series wanders slowly along each curve (lag-one autocorrelation
+  0.85-0.97 on the 160-bin grid) and alike in replicates (their residual curves correlate
+  0.9-0.95 at 25 mm/min); that is the specimens' h(x) and scatter against the card's h(x),
+  not the tester: with the tester noise switched off entirely the same series gave the same
+  sum of z^2 (58 against 60 on 23 cells).
 
 Calibration (``python tests/blind/run_blind.py``): on clean synthetic series (specimen
 h(x) realisations, scatter of G and k_min, tester noise) the largest |z| stays well below
@@ -61,6 +75,7 @@ the critical value; the catalogue effects at the blind suite's sizes exceed it.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -202,6 +217,8 @@ class MismatchMap:
     cv_assumed: bool
     rates_mm_min: list[float]
     info: dict = field(default_factory=dict)
+    #: Correlation between the phases of one specimen's deviation (replicates, module docstring).
+    phase_corr: dict = field(default_factory=dict)
 
     def cell(self, rate: float, phase: str) -> Cell | None:
         for c in self.cells:
@@ -290,8 +307,39 @@ class Locator:
                 cv.setdefault(ph, float(np.median(known)))
         return cv, assumed
 
+    def specimen_phase_corr(self, m, lev, prior: dict | None = None) -> dict:
+        """Correlation between phases of one specimen's deviation from its replicates' mean
+        (module docstring, omnibus correlation): pooled over the rate groups with >= 2
+        recordings (relative to the cells' level), shrunk towards ``prior`` (the h(x)
+        bootstrap's correlation between the phases of one rate; 1 where it is unknown: a
+        specimen's level scatter moves all its phases together) with PRIOR_DOF degrees of
+        freedom. Returns {(phase_a, phase_b): rho} for a != b."""
+        prior = prior or {}
+        out = {}
+        for a_i, pa in enumerate(PHASES):
+            for pb in PHASES[a_i + 1:]:
+                sab = saa = sbb = 0.0
+                dof = 0
+                for g in self.groups:
+                    rows = [i for i in g if pa in m[i] and pb in m[i]]
+                    if len(rows) < 2:
+                        continue
+                    da = np.array([m[i][pa] / lev[i][pa] for i in rows])
+                    db = np.array([m[i][pb] / lev[i][pb] for i in rows])
+                    da, db = da - da.mean(), db - db.mean()
+                    sab += float(da @ db)
+                    saa += float(da @ da)
+                    sbb += float(db @ db)
+                    dof += len(rows) - 1
+                r0 = float(prior.get((pa, pb), 1.0))
+                rho = sab / math.sqrt(saa * sbb) if dof > 0 and saa > 0 and sbb > 0 else r0
+                rho = (dof * rho + PRIOR_DOF * r0) / (dof + PRIOR_DOF)
+                out[(pa, pb)] = out[(pb, pa)] = float(np.clip(rho, -1.0, 1.0))
+        return out
+
     def map(self, model: Sequence[np.ndarray], *, cv: dict[str, float] | None = None,
-            realisation: dict | None = None, cv_assumed: bool = False) -> MismatchMap:
+            realisation: dict | None = None, cv_assumed: bool = False,
+            phase_corr: dict | None = None) -> MismatchMap:
         """The rate x phase map of ``model`` (predictions on the grids, one per recording).
 
         ``cv`` and ``realisation`` (:func:`realisation_variance`: variance per (rate, phase)
@@ -306,6 +354,9 @@ class Locator:
         realisation = realisation or {}
         r_var = realisation.get("var", {}) if "var" in realisation else realisation
         r_corr = realisation.get("corr", {}) if "var" in realisation else {}
+        r_cross = realisation.get("cross") if "var" in realisation else None
+        if phase_corr is None:
+            phase_corr = self.specimen_phase_corr(m, lev, _within_rate_prior(r_cross))
         raw = []
         for g in self.groups:
             rate = self.group_rate(g)
@@ -322,7 +373,7 @@ class Locator:
                 var = indep + own
                 se = float(np.sqrt(var)) if var > 0 else float("inf")
                 raw.append((rate, ph, M, M / se if se > 0 else 0.0, L, n,
-                            int(sum(nb[i][ph] for i in members)), se, indep, own))
+                            int(sum(nb[i][ph] for i in members)), se, indep, own, spec / n))
         # Phase rows: one phase across all rates. Specimen scatter and noise are independent
         # between rates; the model's own realisation error is not (one h(x) for all rates):
         # its correlation between rates is the h(x) bootstrap's (fully correlated if unknown).
@@ -353,7 +404,7 @@ class Locator:
             row["significant"] = bool(abs(row["z"]) > zc and abs(row["sum_residual_kPa"]) >= RELEVANT_FRACTION
                                       * row["level_kPa"])
         cells = []
-        for rate, ph, M, z, L, n, k, se, _, _ in raw:
+        for rate, ph, M, z, L, n, k, se, *_ in raw:
             sig = bool(abs(z) > zc and abs(M) >= RELEVANT_FRACTION * L)
             row = next((r_ for r_ in rows if r_["phase"] == ph), None)
             if sig and n == 1:
@@ -365,7 +416,8 @@ class Locator:
                            and abs(z) >= ROW_MEMBER_Z and abs(M) >= RELEVANT_FRACTION * L)
             cells.append(Cell(rate, ph, M, z, sig or via_row, L, n, k, se))
         return MismatchMap(cells, zc, dict(cv), assumed, [self.group_rate(g) for g in self.groups],
-                           info={"rows": rows})
+                           info={"rows": rows, "z_corr": _z_correlation(raw, phase_corr, r_cross, r_corr)},
+                           phase_corr=dict(phase_corr))
 
     def features(self, model: Sequence[np.ndarray]) -> list[dict]:
         """Per rate group: mean measured and model features and their difference."""
@@ -387,6 +439,67 @@ class Locator:
 
 def _r(x, nd=4):
     return None if x is None or not np.isfinite(x) else round(float(x), nd)
+
+
+def _within_rate_prior(cross) -> dict:
+    """The h(x) bootstrap's correlation between two phases of one rate, averaged over rates
+    ({(phase_a, phase_b): rho}; empty without a bootstrap)."""
+    if not cross:
+        return {}
+    keys, C = cross["keys"], np.asarray(cross["matrix"], float)
+    acc: dict = {}
+    for a, (ra, pa) in enumerate(keys):
+        for b, (rb, pb) in enumerate(keys):
+            if a != b and ra == rb and pa != pb:
+                acc.setdefault((pa, pb), []).append(C[a, b])
+    return {k: float(np.mean(v)) for k, v in acc.items()}
+
+
+def _z_correlation(raw, phase_corr: dict, cross, per_phase: dict) -> np.ndarray:
+    """Correlation matrix of the cells' z under "no misfit" (module docstring, omnibus
+    correlation), in the order of ``raw`` (the map's cells).
+
+    cov(M_a, M_b) = [same rate] rho_spec(phase_a, phase_b) sqrt(s_a s_b)
+                    + rho_own(a, b) sqrt(o_a o_b) + [a = b] noise_a,
+    s the specimen-scatter part spec/n, o the model's own realisation part, noise the
+    tester noise of the cell mean (independent between cells, which hold disjoint bins).
+    rho_own is the h(x) bootstrap's correlation between the two cells (or, for one phase at
+    two rates, the rows' matrix); where the bootstrap measured nothing the cells' own errors
+    count as independent.
+    """
+    n = len(raw)
+    if n == 0:
+        return np.zeros((0, 0))
+    idx = {}
+    if cross:
+        idx = {(round(float(r), 9), p): k for k, (r, p) in enumerate(cross["keys"])}
+        X = np.asarray(cross["matrix"], float)
+    se = np.array([x[7] for x in raw], float)
+    own = np.sqrt(np.maximum([x[9] for x in raw], 0.0))
+    spec = np.sqrt(np.maximum([x[10] for x in raw], 0.0))
+    noise = np.maximum(np.array([x[8] - x[10] for x in raw], float), 0.0)
+    C = np.diag(noise)
+    for a in range(n):
+        ra, pa = round(raw[a][0], 9), raw[a][1]
+        for b in range(n):
+            rb, pb = round(raw[b][0], 9), raw[b][1]
+            rho_s = 1.0 if pa == pb else float(phase_corr.get((pa, pb), 1.0))
+            if ra == rb:
+                C[a, b] += rho_s * spec[a] * spec[b]
+            ia, ib = idx.get((ra, pa)), idx.get((rb, pb))
+            if a == b:
+                rho_o = 1.0
+            elif ia is not None and ib is not None:
+                rho_o = float(X[ia, ib])
+            elif pa == pb and per_phase.get(pa) is not None and ra in per_phase[pa]["rates"] \
+                    and rb in per_phase[pa]["rates"]:
+                known = per_phase[pa]
+                rho_o = float(known["matrix"][known["rates"].index(ra)][known["rates"].index(rb)])
+            else:
+                rho_o = 0.0     # not measured (no bootstrap): independent, as the omnibus had it
+            C[a, b] += rho_o * own[a] * own[b]
+    d = np.where(se > 0, se, 1.0)
+    return C / np.outer(d, d)
 
 
 def bootstrap_interlayer(inter, rng: np.random.Generator, block_fraction: float = 0.025):
@@ -460,4 +573,20 @@ def realisation_variance(locator: "Locator", base, values: dict, jacobian: np.nd
             C = np.corrcoef(X) if np.all(sd > 0) else np.ones((len(keys), len(keys)))
         C = np.where(np.isfinite(C), np.clip(C, -1.0, 1.0), 1.0)
         corr[ph] = {"rates": [k[0] for k in keys], "matrix": C.tolist()}
-    return {"var": var, "corr": corr}
+    return {"var": var, "corr": corr, "cross": _cross_correlation(cells)}
+
+
+def _cross_correlation(cells: dict) -> dict | None:
+    """Correlation between all (rate, phase) cells over the bootstrap resamples (None when
+    the cells do not share the same resamples)."""
+    keys = [k for k in cells if len(cells[k]) >= 3]
+    if len(keys) < 2 or len({len(cells[k]) for k in keys}) != 1:
+        return None
+    X = np.array([cells[k] for k in keys])
+    sd = X.std(axis=1, ddof=1)
+    Xc = X - X.mean(axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        C = (Xc @ Xc.T) / (X.shape[1] - 1) / np.outer(sd, sd)
+    C = np.where(np.isfinite(C), np.clip(C, -1.0, 1.0), 0.0)
+    np.fill_diagonal(C, 1.0)
+    return {"keys": [list(k) for k in keys], "matrix": C.tolist()}

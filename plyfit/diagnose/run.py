@@ -299,12 +299,18 @@ def _locate(run: _Run, state0: dict) -> _Located:
     realisation = realisation_variance(locator, base, state0["values"], state0["jacobian"],
                                        state0["w"], active, n_boot=run.n_boot, seed=run.seed)
     map0 = locator.map(state0["model_kPa"], realisation=realisation)
-    yard = {"cv": map0.cv, "realisation": realisation, "cv_assumed": map0.cv_assumed}
+    yard = {"cv": map0.cv, "realisation": realisation, "cv_assumed": map0.cv_assumed,
+            "phase_corr": map0.phase_corr}
     if map0.cv_assumed:
         run.warnings.append("no replicates (several recordings at one rate): specimen scatter "
                             "could not be measured and is assumed to be 3 % of the stress level")
     features0 = locator.features(state0["model_kPa"])
     checks = datachecks.run_checks(base.recordings)
+    moving = [r.source for r in base.recordings if (datachecks.hold_at_rest(r) or {}).get("at_rest") is False]
+    if moving:
+        run.warnings.append(f"{len(moving)} recording(s) ({', '.join(moving[:3])}{', ...' if len(moving) > 3 else ''}): "
+                            "the stress rises before the detected start of motion (the ply already moves, "
+                            "e.g. inside an actuator start-up); those samples are not used as the load-cell zero")
     run.lap("locate")
     return _Located(locator, realisation, map0, yard, features0, checks, active)
 
@@ -459,7 +465,9 @@ def _selection_step(run: _Run, loc: _Located, sel: _Selected, step: int, loro_cu
     fixed = sel.fixed
     fits = _refit_candidates(run, current, [([s.effect], s.estimate) for s in top], fixed,
                              f"candidate refits {step + 1}")
-    ass = [select.assess(current, f, s.effect, locator, flagged, yard) for s, f in zip(top, fits)]
+    n_eff = select.common_n_eff(fits, locator)
+    ass = [select.assess(current, f, s.effect, locator, flagged, yard, n_eff=n_eff, to_noise=not continuation)
+           for s, f in zip(top, fits)]
     cheap_ok = _few_rates(run, loc, [a for a in ass if a.passes_cheap()])
     loro_cur = _held_out(run, current, cheap_ok, fixed, loro_cur, f"held-out rates {step + 1}")
     if step == 0:
@@ -467,7 +475,7 @@ def _selection_step(run: _Run, loc: _Located, sel: _Selected, step: int, loro_cu
     accepted = [a for a in ass if a.accepted]
     room = run.max_effects - _n_found(sel)
     if not accepted and room >= 2 and len(top) >= 2 and not continuation:
-        pairs, loro_cur = _try_pairs(run, loc, sel, top, loro_cur, step)
+        pairs, loro_cur = _try_pairs(run, loc, sel, top, loro_cur, step, fits)
         ass += pairs
         accepted = [a for a in pairs if a.accepted]
     if step == 0:
@@ -488,7 +496,8 @@ def _selection_step(run: _Run, loc: _Located, sel: _Selected, step: int, loro_cu
     return True, best.loro
 
 
-def _try_pairs(run: _Run, loc: _Located, sel: _Selected, top: list, loro_cur, step: int) -> list:
+def _try_pairs(run: _Run, loc: _Located, sel: _Selected, top: list, loro_cur, step: int,
+               single_fits: Sequence[dict] = ()) -> list:
     """Pairs of the promising candidates, refitted together and assessed as one addition
     (two effects at once, e.g. slack with contact-area loss, where neither alone removes
     enough of the flagged misfit to be accepted)."""
@@ -499,7 +508,8 @@ def _try_pairs(run: _Run, loc: _Located, sel: _Selected, top: list, loro_cur, st
     current = sel.current
     fits = _refit_candidates(run, current, [([a.effect, b.effect], {**a.estimate, **b.estimate}) for a, b in pairs],
                              sel.fixed, f"pair refits {step + 1}")
-    ass = [select.assess(current, f, [a.effect, b.effect], loc.locator, sel.flagged, loc.yard)
+    n_eff = select.common_n_eff(list(single_fits) + list(fits), loc.locator)
+    ass = [select.assess(current, f, [a.effect, b.effect], loc.locator, sel.flagged, loc.yard, n_eff=n_eff)
            for (a, b), f in zip(pairs, fits)]
     cheap_ok = _few_rates(run, loc, [x for x in ass if x.passes_cheap()])
     loro_cur = _held_out(run, current, cheap_ok, sel.fixed, loro_cur, f"held-out rates, pairs {step + 1}")
@@ -815,7 +825,8 @@ def _ambiguity(run: _Run, sel: _Selected, findings: list[dict]) -> tuple[list, s
         best, rivals = amb["best"], amb["rivals"]
         cands = [_candidate(best, amb["current"])] + [_candidate(r, amb["current"]) for r in rivals]
         return cands[:3], _separating_test(best.effects, rivals[0].effects)
-    has_pre = any(getattr(r, "pre_motion", None) for r in run.base.recordings)
+    # samples before motion that measure the load-cell zero: at rest (datachecks.hold_at_rest)
+    has_pre = any((datachecks.hold_at_rest(r) or {}).get("at_rest") for r in run.base.recordings)
     for f in findings:
         if f["effect"] == "load_offset" and f.get("evidence", {}).get("source", "").startswith("model") and not has_pre:
             off = f["parameters"].get("offset_kPa", {})

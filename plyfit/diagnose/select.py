@@ -20,14 +20,27 @@ Steps (greedy forward selection, at most ``max_effects`` effects):
 2. **Refit** (:func:`plyfit.diagnose.refit.fit_state`: a multi-start around the current values
    and the screening's linear estimate of the effect parameters; in parallel with ``workers``).
 3. **Acceptance** -- all of:
-   * delta AIC with the effective sample size of the candidate's residuals,
-     ``n_eff ln(S1/S0) + 2 k``, at most :data:`DELTA_AIC_MAX`;
+   * delta AIC with an effective sample size, ``n_eff ln(S1/S0) + 2 k``, at most
+     :data:`DELTA_AIC_MAX`. One n_eff for every candidate of a step (:func:`common_n_eff`:
+     that of the refit with the lowest cost, the model closest to the global one -- the
+     rule of quasi-AIC, where the overdispersion is estimated once from the global model and
+     used for all models compared). With each candidate's own n_eff, a candidate that
+     removes more of the structured misfit leaves residuals that are *more* autocorrelated
+     relative to their size, so its n_eff falls and the better fit got the smaller gain:
+     a temperature offset that took the RMSE from 2.29 to 1.02 kPa scored -40 (n_eff 26)
+     while fibre contact, at 1.39 kPa, scored -44 (n_eff 46);
    * the 95 % interval (Wald, autocorrelation-inflated, from the fit engine) of at least
      one effect parameter excludes its no-effect value, and no effect parameter ran to the
      edge of its plausible range;
-   * the RMS mean residual of the cells flagged in the current model falls by at least
-     :data:`FLAGGED_REDUCTION` (a practically relevant improvement, not noise shaving), and
-     the effect acts there: at least :data:`SHARE_MIN` of its own cell-level change (the
+   * the candidate explains the flagged cells: their RMS mean residual falls by at least
+     :data:`FLAGGED_REDUCTION` (a practically relevant improvement, not noise shaving), *or*
+     what it leaves there is noise (:func:`flagged_left`: the flagged cells were significant
+     before -- some cell, or their sum of z^2 against its Satterthwaite chi^2 on their
+     correlation -- and after the refit no flagged cell is significant and their sum of z^2
+     is within chance at :data:`ALPHA_EXPLAINED`; a share of 60 % says nothing once the
+     misfit is down to the noise: the temperature offset above removed 54 % of the flagged
+     misfit with the RMSE at the clean series' level). The second branch does not apply in
+     the continuation step, whose cells were never significant. And the effect acts there: at least :data:`SHARE_MIN` of its own cell-level change (the
      model with minus without it, same base parameters, in z units) lies in the flagged cells
      (:func:`effect_share`) -- an effect that acts elsewhere and is compensated there by the
      refitted parameters is not credited with a misfit it removes by accident;
@@ -63,6 +76,7 @@ from .predictor import EffectModel
 
 DELTA_AIC_MAX = -4.0
 FLAGGED_REDUCTION = 0.6
+ALPHA_EXPLAINED = 0.05
 SHARE_MIN = 0.1
 SCREEN_FLAGGED_MIN = 0.2
 MAX_REFITS = 4
@@ -338,6 +352,8 @@ class Assessment:
     accepted: bool = False
     reasons: list = field(default_factory=list)
     names: list = field(default_factory=list)
+    n_eff: float | None = None
+    flagged_left: dict | None = None
 
     @property
     def effects(self) -> list[str]:
@@ -358,6 +374,8 @@ class Assessment:
                 "flagged_cells_rms_kPa_after": _r(self.flagged_after_kPa),
                 "held_out_rmse_before": _r(self.held_out_before), "held_out_rmse_after": _r(self.held_out_after),
                 "effect_share_in_flagged_cells": _r(self.share, 4),
+                "n_eff_common": _r(self.n_eff, 4),
+                **({"flagged_cells_left": self.flagged_left} if self.flagged_left else {}),
                 "rmse_kPa_after": _r(self.fit.get("rmse_kPa")),
                 "parameters": {p: _r(self.fit["values"][p]) for n in self.effects
                                for p in get_effect(n).parameter_names},
@@ -426,16 +444,103 @@ def cancellation(cand: dict, effects: Sequence[str], locator) -> float:
     return together / alone if alone > 0 else 1.0
 
 
+def common_n_eff(fits: Sequence[dict], locator=None) -> float | None:
+    """The effective sample size every candidate of one step is judged with (module
+    docstring, 3): that of the converged refit with the lowest cost (the model closest to
+    the global one), counting the correlation of its residuals between replicates
+    (:func:`replicate_n_eff`) when ``locator`` is given. None without a converged refit."""
+    ok = [f for f in fits if f.get("converged") and math.isfinite(f.get("n_eff", float("nan")))]
+    if not ok:
+        return None
+    best = min(ok, key=lambda f: f["cost"])
+    return replicate_n_eff(best, locator) if locator is not None else float(best["n_eff"])
+
+
+def replicate_n_eff(state: dict, locator) -> float:
+    """Effective sample size of a fitted model's residuals, within curves and between
+    replicates (module docstring, 3).
+
+    Within a curve: n_i / tau_i (integrated autocorrelation time of its weighted residual).
+    Between the m_g replicates of a rate: a residual they share (a misfit of the model, not
+    specimen scatter or noise, which are independent between specimens) makes them one
+    curve rather than m_g; with rho_g the mean pairwise uncentred correlation of their
+    residual curves (clipped to [0, 1]) the rate counts sum_i n_i/tau_i / (1 + (m_g - 1) rho_g).
+    """
+    from ..fit.uncertainty import integrated_autocorrelation_time
+    r, owner = np.asarray(state["residuals"], float), np.asarray(state["owner"])
+    per = {int(i): r[owner == i] for i in np.unique(owner)}
+    total = 0.0
+    for g in locator.groups:
+        curves = [per[i] for i in g if i in per and per[i].size >= 3]
+        if not curves:
+            continue
+        neff = sum(c.size / integrated_autocorrelation_time(c) for c in curves)
+        rho = 0.0
+        if len(curves) >= 2:
+            k = min(c.size for c in curves)
+            cs = [c[:k] for c in curves]
+            pairs = [float(a @ b) / math.sqrt(float(a @ a) * float(b @ b))
+                     for j, a in enumerate(cs) for b in cs[j + 1:] if float(a @ a) > 0 and float(b @ b) > 0]
+            rho = float(np.clip(np.mean(pairs), 0.0, 1.0)) if pairs else 0.0
+        total += neff / (1.0 + (len(curves) - 1) * rho)
+    return float(total) if total > 0 else float(state["n_eff"])
+
+
+def _z_sub(mp, keys):
+    """z and their correlation (the map's, :func:`plyfit.diagnose.locate._z_correlation`) of
+    the cells ``keys`` of map ``mp``."""
+    idx = []
+    for r, p in keys:
+        for k, c in enumerate(mp.cells):
+            if abs(c.rate_mm_min - r) <= 1e-9 * max(1.0, r) and c.phase == p:
+                idx.append(k)
+                break
+    z = np.array([mp.cells[k].z for k in idx], float)
+    R = mp.info.get("z_corr")
+    R = None if R is None or np.size(R) == 0 else np.asarray(R)[np.ix_(idx, idx)]
+    return idx, z, R
+
+
+def flagged_left(locator, current: dict, cand: dict, flagged_keys, yardstick: dict) -> dict:
+    """Is what the candidate leaves in the flagged cells noise (module docstring, 3)? On the
+    fixed yardstick: before, some flagged cell significant or their sum of z^2 beyond
+    chance (Satterthwaite on their correlation, :func:`plyfit.diagnose.adequacy.effective_chi2`,
+    level :data:`ALPHA_EXPLAINED`); after, no flagged cell significant and their sum of z^2
+    within chance at that level."""
+    from .adequacy import effective_chi2
+    from scipy import stats
+
+    def test(model):
+        mp = locator.map(model, **yardstick)
+        idx, z, R = _z_sub(mp, flagged_keys)
+        if not idx:
+            return False, 1.0
+        c, nu = effective_chi2(R, len(idx))
+        p = float(stats.chi2.sf(float(z @ z) / c, nu))
+        return any(mp.cells[k].significant for k in idx), p
+    sig0, p0 = test(current["model_kPa"])
+    sig1, p1 = test(cand["model_kPa"])
+    explained = bool((sig0 or p0 < ALPHA_EXPLAINED) and not sig1 and p1 >= ALPHA_EXPLAINED)
+    return {"significant_before": bool(sig0), "p_before": _r(p0, 4), "significant_after": bool(sig1),
+            "p_after": _r(p1, 4), "explained_to_noise": explained}
+
+
 def assess(current: dict, cand: dict, effect, locator, flagged_keys,
-           yardstick: dict | None = None) -> Assessment:
+           yardstick: dict | None = None, *, n_eff: float | None = None,
+           to_noise: bool = True) -> Assessment:
     """The cheap acceptance criteria of a refitted candidate (module docstring, 3). ``effect``
     is one effect name or, for a pair added together, a list of names: then every one of them
-    needs a parameter whose interval excludes "no effect"."""
+    needs a parameter whose interval excludes "no effect". ``n_eff``: the step's common
+    effective sample size (:func:`common_n_eff`; default the candidate's own). ``to_noise``:
+    whether a candidate that leaves the flagged cells at noise level passes the flagged-cell
+    rule without removing 60 % of their misfit (not in the continuation step, whose cells
+    were never significant)."""
     names = [effect] if isinstance(effect, str) else list(effect)
     effs = [get_effect(n) for n in names]
     k = len([p for e in effs for p in e.parameter_names if p in cand["free"]])
     S0, S1 = current["cost"], cand["cost"]
-    daic = cand["n_eff"] * math.log(max(S1, 1e-300) / max(S0, 1e-300)) + 2.0 * k
+    n_eff = cand["n_eff"] if n_eff is None else float(n_eff)
+    daic = n_eff * math.log(max(S1, 1e-300) / max(S0, 1e-300)) + 2.0 * k
 
     def excludes(e):
         for prm in e.parameters:
@@ -449,6 +554,7 @@ def assess(current: dict, cand: dict, effect, locator, flagged_keys,
     after = _cell_rms(locator, cand["model_kPa"], flagged_keys)
     a = Assessment(effect, cand, daic, excl, before, after)
     a.names = names
+    a.n_eff = n_eff
     a.share = effect_share(cand, names, locator, flagged_keys, yardstick) if yardstick is not None else None
     if not cand["converged"]:
         a.reasons.append("the refit did not converge")
@@ -466,8 +572,12 @@ def assess(current: dict, cand: dict, effect, locator, flagged_keys,
         a.reasons.append(f"only {100 * a.share:.0f} % of the effect's own change falls in the flagged cells "
                          f"(< {100 * SHARE_MIN:.0f} %): it acts elsewhere and removes the misfit by accident")
     if a.flagged_reduction < FLAGGED_REDUCTION:
-        a.reasons.append(f"the flagged cells' misfit falls by only {100 * a.flagged_reduction:.0f} % "
-                         f"(< {100 * FLAGGED_REDUCTION:.0f} %)")
+        if to_noise and yardstick is not None and cand.get("model_kPa") is not None:
+            a.flagged_left = flagged_left(locator, current, cand, flagged_keys, yardstick)
+        if not (a.flagged_left and a.flagged_left["explained_to_noise"]):
+            a.reasons.append(f"the flagged cells' misfit falls by only {100 * a.flagged_reduction:.0f} % "
+                             f"(< {100 * FLAGGED_REDUCTION:.0f} %)"
+                             + (" and what is left there is more than noise" if a.flagged_left else ""))
     return a
 
 
