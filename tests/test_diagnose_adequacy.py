@@ -75,3 +75,33 @@ def test_a_small_misfit_spread_over_phases_is_seen_by_the_omnibus_test():
     assert om["significant"] and om["p_value"] < adequacy.ALPHA_OMNIBUS
     assert {c["phase"] for c in om["cells"]} <= {"decay", "steady", "late"}
     assert all(c["mean_residual_kPa"] > 0 for c in om["cells"])
+
+
+def test_satterthwaite_moments_by_hand():
+    # independent cells: chi^2 on their number
+    assert adequacy.effective_chi2(np.eye(6), 6) == pytest.approx((1.0, 6.0))
+    assert adequacy.effective_chi2(None, 6) == (1.0, 6.0)
+    # three blocks of two perfectly correlated cells: sum z^2 = 2 chi^2_3
+    R = np.kron(np.eye(3), np.ones((2, 2)))
+    assert adequacy.effective_chi2(R, 6) == pytest.approx((2.0, 3.0))
+
+
+def test_the_omnibus_p_value_is_calibrated_on_correlated_cells():
+    """z ~ N(0, R) with a strongly correlated R (one common pattern plus independent parts, as
+    the model's own h(x) error makes them): counted as independent cells the omnibus rejects
+    far more often than its level; with the Satterthwaite correction about at its level."""
+    from scipy import stats
+    rng = np.random.default_rng(0)
+    n = 23
+    u = rng.normal(size=(n, 3))
+    C = u @ u.T + 0.5 * np.eye(n)
+    d = np.sqrt(np.diag(C))
+    R = C / np.outer(d, d)
+    c, nu = adequacy.effective_chi2(R, n)
+    assert nu < 8
+    z = rng.multivariate_normal(np.zeros(n), R, size=4000)
+    q = np.sum(z * z, axis=1)
+    naive = np.mean(stats.chi2.sf(q, n) < 0.05)
+    corrected = np.mean(stats.chi2.sf(q / c, nu) < 0.05)
+    assert naive > 0.15
+    assert 0.02 < corrected < 0.08

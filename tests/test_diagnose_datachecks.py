@@ -106,3 +106,38 @@ def test_samples_at_rest_without_offset_hold_the_model_offset_at_the_measured_va
     names_, start, _seed, fixed_names, _starts = seen[0]
     assert names_ == ["load_offset"] and start["offset_kPa"] == measured and start["drift_kPa_per_min"] == 1.0
     assert "offset_kPa" in fixed_names
+
+
+def _with_hold(rec, stress_kPa, fs=100.0):
+    n = stress_kPa.size
+    rec.pre_motion = {"time_s": -np.arange(n)[::-1] / fs, "shear_stress_kPa": np.asarray(stress_kPa, float)}
+    return rec
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_hold_at_rest_with_coloured_noise_and_drift_is_at_rest(seed):
+    from plyfit.diagnose.datachecks import DRIFT_MAX_KPA_PER_MIN, hold_at_rest
+    rng = np.random.default_rng(seed)
+    t = np.arange(50) / 100.0
+    # a drift of half the steepest allowed one plus AR(1) load-cell noise: a zero at rest
+    y = 0.4 + 0.5 * DRIFT_MAX_KPA_PER_MIN / 60.0 * t + rng.normal(0, 0.08, t.size) + ar1(rng, t.size, 0.98, 0.12)
+    assert hold_at_rest(_with_hold(recording(rng, 25.0), y))["at_rest"]
+
+
+def test_a_load_build_up_before_the_detected_start_is_not_a_zero_offset():
+    """A file that starts inside an actuator start-up: the first samples already carry tau_y and
+    a rising viscous stress (by hand: 1.8 kPa + 5 kPa/s over 0.2 s, about what the start-up of
+    a 0.3 s ramp at 5 mm/min gives) before motion is detected. They do not measure the
+    load-cell zero: not at rest, and with no other hold the offset check does not run."""
+    from plyfit.diagnose.datachecks import hold_at_rest
+    rng = np.random.default_rng(3)
+    t = np.arange(20) / 100.0
+    recs = [_with_hold(recording(rng, r), 1.8 + 5.0 * t + rng.normal(0, 0.1, t.size)) for r in (5.0, 25.0, 125.0)]
+    rest = hold_at_rest(recs[0])
+    assert not rest["at_rest"] and rest["trend_kPa_per_min"] == pytest.approx(300.0, rel=0.2)
+    assert check_load_offset(recs) is None
+    # one hold at rest among them: only it measures the zero
+    recs.append(recording(rng, 60.0, pre_kPa=0.0))
+    res = check_load_offset(recs)
+    assert res is not None and not res["found"] and len(res["per_recording"]) == 1
+    assert {r["file"] for r in res["evidence"]["holds_not_at_rest"]} == {"V5", "V25", "V125"}

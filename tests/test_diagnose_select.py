@@ -131,3 +131,49 @@ def test_effect_share_says_where_an_effect_acts(peek_card):
     late = [(r, "late") for r in rates]
     assert select.effect_share(state, "slack", loc, startup + [(r, "peak") for r in rates], yard) > 0.8
     assert select.effect_share(state, "slack", loc, late, yard) < 0.1
+
+
+def test_replicate_n_eff_counts_a_shared_residual_once():
+    """Three replicates with independent white residuals count as three curves (n_eff ~ 3 x 160);
+    with the same residual in all three (a misfit they share) as one curve."""
+    from types import SimpleNamespace
+    rng = np.random.default_rng(0)
+    owner = np.repeat([0, 1, 2], 160)
+    loc = SimpleNamespace(groups=[[0, 1, 2]])
+    indep = select.replicate_n_eff({"residuals": rng.normal(size=480), "owner": owner, "n_eff": 0.0}, loc)
+    assert 380 < indep <= 480
+    e = rng.normal(size=160)
+    shared = select.replicate_n_eff({"residuals": np.tile(e, 3), "owner": owner, "n_eff": 0.0}, loc)
+    one = select.replicate_n_eff({"residuals": e, "owner": np.zeros(160, int), "n_eff": 0.0},
+                                 SimpleNamespace(groups=[[0]]))
+    assert shared == pytest.approx(one)
+
+
+def test_common_n_eff_is_the_best_fitting_refits():
+    fits = [{"converged": True, "cost": 5.0, "n_eff": 30.0}, {"converged": True, "cost": 3.0, "n_eff": 12.0},
+            {"converged": False, "cost": 1.0, "n_eff": 99.0}]
+    assert select.common_n_eff(fits) == 12.0
+    assert select.common_n_eff([fits[2]]) is None
+
+
+def test_a_candidate_that_leaves_the_flagged_cells_at_noise_explains_them():
+    """+1.2 kPa in the late phase at every rate, significant at 5 mm/min: a candidate removing
+    half of it leaves the flagged cell at noise level (explained, though < 60 %); one removing a
+    tenth does not."""
+    from test_diagnose_adequacy import _series
+    loc, pred = _series(np.random.default_rng(5), shift=1.2, shift_from_mm=4.25,
+                        rates=(5.0, 25.0, 40.0, 60.0, 125.0), n_rep=3)
+    mp0 = loc.map(pred)
+    keys = mp0.keys()
+    assert keys
+    yard = {"cv": mp0.cv, "realisation": None, "phase_corr": mp0.phase_corr}
+
+    def cand(frac):
+        return {"model_kPa": [p + frac * 1.2 * (g.displacement_mm > 4.25) for p, g in zip(pred, loc.grids)]}
+    half = select.flagged_left(loc, {"model_kPa": pred}, cand(0.5), keys, yard)
+    assert half["significant_before"] and half["explained_to_noise"] and half["p_after"] >= select.ALPHA_EXPLAINED
+    tenth = select.flagged_left(loc, {"model_kPa": pred}, cand(0.1), keys, yard)
+    assert not tenth["explained_to_noise"]
+    # nothing significant to begin with (a cell that only leans): nothing to explain to noise
+    none = select.flagged_left(loc, cand(0.9), cand(0.95), keys, yard)
+    assert not none["explained_to_noise"]

@@ -16,9 +16,9 @@ reported under their effect names even where the model already follows the data:
   standard error from the effective sample size (integrated autocorrelation time); pooled
   over recordings like t_r. Reported when the pooled 95 % interval excludes 0 and the
   offset is at least 0.1 kPa (0.5 N on two 50 x 50 mm interfaces). Only holds *at rest*
-  count (:func:`hold_at_rest`): a stress that rises over the hold significantly (its
-  least-squares trend against a standard error from the effective sample size, Student-t
-  95 %) and faster than any zero drift of the catalogue (:data:`DRIFT_MAX_KPA_PER_MIN`)
+  count (:func:`hold_at_rest`): a stress that rises over the hold faster than any zero
+  drift of the catalogue (:data:`DRIFT_MAX_KPA_PER_MIN`) -- the 95 % interval of its
+  least-squares trend, standard error from the effective sample size, wholly beyond it --
   means the ply already moves there -- a file that starts inside an actuator's start-up,
   where motion is detected only once d(t) leaves the noise, puts the first samples of the
   load build-up (tau_y and the rising viscous stress, 2-4 kPa) before the detected start;
@@ -179,10 +179,10 @@ def _hold(rec):
 
 
 def hold_at_rest(rec) -> dict | None:
-    """Whether a recording's samples before motion are at rest (module docstring): the
-    stress trend over the hold (least squares, standard error from the effective sample
-    size) is not significant or no steeper than the largest load-cell drift of the
-    catalogue (:data:`DRIFT_MAX_KPA_PER_MIN`). None without such samples."""
+    """Whether a recording's samples before motion are at rest (module docstring): not at
+    rest when the 95 % interval of the stress trend over the hold (least squares, standard
+    error from the effective sample size) lies wholly beyond the steepest load-cell drift of
+    the catalogue (:data:`DRIFT_MAX_KPA_PER_MIN`). None without such samples."""
     h = _hold(rec)
     if h is None:
         return None
@@ -196,10 +196,11 @@ def hold_at_rest(rec) -> dict | None:
     n_eff = max(y.size / tau, 3.0)
     s2 = float(r @ r) / max(y.size - 2, 1)
     se = math.sqrt(s2 * tau / float(np.sum((t - t.mean()) ** 2)))
-    tstat = abs(b) / se if se > 0 else float("inf")
     q = float(_stats.t.ppf(0.975, max(n_eff - 2.0, 1.0)))
-    steep = abs(b) * 60.0 > DRIFT_MAX_KPA_PER_MIN
-    return {"at_rest": not (tstat > q and steep), "trend_kPa_per_min": float(b * 60.0), "t": float(tstat)}
+    # not at rest: the trend's 95 % interval lies wholly beyond the steepest drift at rest
+    lower = (abs(b) - q * se) * 60.0
+    return {"at_rest": not lower > DRIFT_MAX_KPA_PER_MIN, "trend_kPa_per_min": float(b * 60.0),
+            "trend_lower_bound_kPa_per_min": float(lower)}
 
 
 def check_load_offset(recordings: Sequence) -> dict | None:
