@@ -778,6 +778,11 @@ SEPARATING_TESTS = {
         "stress, a change of fibre contact does not",
     frozenset({"contact_area_loss", "load_offset"}):
         "a longer slow test: a drift grows with time, an area loss with displacement and stress",
+    frozenset({"load_offset", "actuator_ramp"}):
+        "samples logged at rest before the ply moves, with the measured position: a load-cell offset "
+        "is there at rest and stays flat; an actuator start-up shows as a d(t) that lags V t and a "
+        "stress that rises only once the ply moves (already in the first samples when the file "
+        "starts inside the start-up)",
     frozenset({"slack", "actuator_ramp"}):
         "the displacement of the ply itself (e.g. a mark filmed at the pad edge): a slack is the "
         "same travel at every rate, an actuator ramp a lag growing with the rate",
