@@ -177,3 +177,11 @@ def test_a_candidate_that_leaves_the_flagged_cells_at_noise_explains_them():
     # nothing significant to begin with (a cell that only leans): nothing to explain to noise
     none = select.flagged_left(loc, cand(0.9), cand(0.95), keys, yard)
     assert not none["explained_to_noise"]
+
+
+def test_delta_aicc_by_hand():
+    # n_eff 20, 4 -> 5 parameters, S halves: 20 ln 0.5 + 2 + 2*5*6/14 - 2*4*5/15
+    assert select.delta_aicc(20.0, 10.0, 5.0, 4, 5) == pytest.approx(20 * np.log(0.5) + 2 + 60 / 14 - 40 / 15)
+    # the small-sample term grows without bound as n_eff approaches k + 1
+    assert select.aicc_correction(6.0, 5) == float("inf")
+    assert select.aicc_correction(1e9, 5) == pytest.approx(0.0, abs=1e-6)

@@ -524,16 +524,11 @@ def _rivals(best, accepted: list) -> list:
     for a in accepted:
         if a is best:
             continue
-        if (a.delta_aic_eff - best.delta_aic_eff <= AMBIGUITY_DAIC
+        if (select._aicc(a) - select._aicc(best) <= AMBIGUITY_DAIC
                 and a.held_out_after <= (1.0 + AMBIGUITY_HELD_OUT) * best.held_out_after):
             out.append(a)
-    out.sort(key=lambda a: (a.held_out_after, a.delta_aic_eff))
+    out.sort(key=lambda a: (a.held_out_after, select._aicc(a)))
     return out[:2]
-
-
-def _k_effects(state: dict) -> int:
-    """Number of fitted effect parameters of a model state."""
-    return len([p for n in state["effects"] for p in get_effect(n).parameter_names if p in state["free"]])
 
 
 def _parsimony(run: _Run, loc: _Located, sel: _Selected) -> None:
@@ -547,9 +542,11 @@ def _parsimony(run: _Run, loc: _Located, sel: _Selected) -> None:
     The simpler explanations are the single effects refitted in the first step whose refit
     converged, whose parameter interval excludes "no effect" and whose delta AIC against the
     data-informed model is at most ``DELTA_AIC_MAX`` (accepted or not: a single effect may fail
-    the flagged-cell rule and still fit about as well as a pair). The criterion is delta AIC on
-    the effective sample size of the larger model, its extra parameters counted:
-    d = n_eff(M) ln(S_M / S_C) + 2 (k_M - k_C). With d > -PARSIMONY_DAIC for some single C:
+    the flagged-cell rule and still fit about as well as a pair). The criterion is delta AICc on
+    the effective sample size of the larger model (replicate-aware), its extra parameters
+    counted: d = n_eff(M) ln(S_M / S_C) + 2 (k_M - k_C) + c(k_M) - c(k_C), c the small-sample
+    term (:func:`plyfit.diagnose.select.aicc_correction`). With d > -PARSIMONY_DAIC for some
+    single C:
 
     * C one of the final model's own effects: the extra effect is not needed -- when C alone
       leaves no significant cell and passes the adequacy test, C replaces the model;
@@ -562,12 +559,12 @@ def _parsimony(run: _Run, loc: _Located, sel: _Selected) -> None:
     if len(found) < 2 or not sel.singles:
         return
     M = sel.current
-    rivals = [(d, a) for d, a in _all_singles(sel, M) if d > -PARSIMONY_DAIC]
+    rivals = [(d, a) for d, a in _all_singles(sel, M, loc.locator) if d > -PARSIMONY_DAIC]
     cancel = select.cancellation(M, found, loc.locator)
     if not rivals and cancel < CANCEL_RATIO:
         # effects that largely cancel each other: the data see their difference, which a single
         # effect that is significant on its own may explain as well (AIC margin or not)
-        rivals = [(d, a) for d, a in _all_singles(sel, M) if a.effect not in found]
+        rivals = [(d, a) for d, a in _all_singles(sel, M, loc.locator) if a.effect not in found]
     if not rivals:
         return
     d, a = max(rivals, key=lambda t: t[0])          # the simpler model that M beats least
@@ -601,16 +598,18 @@ def _parsimony(run: _Run, loc: _Located, sel: _Selected) -> None:
     sel.ambiguous = [{"step": "parsimony", "best": aM, "rivals": [a], "current": sel.data_state}]
 
 
-def _all_singles(sel: _Selected, M: dict) -> list:
+def _all_singles(sel: _Selected, M: dict, locator=None) -> list:
     """(d, assessment) of every first-step single effect significant on its own (refit
-    converged, interval excludes "no effect", delta AIC <= DELTA_AIC_MAX); d = delta AIC of
-    the model ``M`` against it (n_eff of M, M's extra parameters counted)."""
+    converged, interval excludes "no effect", delta AICc <= DELTA_AIC_MAX); d = delta AICc of
+    the model ``M`` against it (n_eff of M, counting residuals its replicates share once,
+    :func:`plyfit.diagnose.select.replicate_n_eff`; all parameters counted)."""
+    n_eff = select.replicate_n_eff(M, locator) if locator is not None else M["n_eff"]
     out = []
     for a in sel.singles:
         C = a.fit
-        if not (C["converged"] and a.ci_excludes_null and a.delta_aic_eff <= select.DELTA_AIC_MAX):
+        if not (C["converged"] and a.ci_excludes_null and select._aicc(a) <= select.DELTA_AIC_MAX):
             continue
-        d = M["n_eff"] * math.log(max(M["cost"], 1e-300) / max(C["cost"], 1e-300)) + 2.0 * (_k_effects(M) - _k_effects(C))
+        d = select.delta_aicc(n_eff, C["cost"], M["cost"], len(C["free"]), len(M["free"]))
         out.append((d, a))
     return out
 

@@ -20,15 +20,21 @@ Steps (greedy forward selection, at most ``max_effects`` effects):
 2. **Refit** (:func:`plyfit.diagnose.refit.fit_state`: a multi-start around the current values
    and the screening's linear estimate of the effect parameters; in parallel with ``workers``).
 3. **Acceptance** -- all of:
-   * delta AIC with an effective sample size, ``n_eff ln(S1/S0) + 2 k``, at most
-     :data:`DELTA_AIC_MAX`. One n_eff for every candidate of a step (:func:`common_n_eff`:
-     that of the refit with the lowest cost, the model closest to the global one -- the
-     rule of quasi-AIC, where the overdispersion is estimated once from the global model and
-     used for all models compared). With each candidate's own n_eff, a candidate that
-     removes more of the structured misfit leaves residuals that are *more* autocorrelated
-     relative to their size, so its n_eff falls and the better fit got the smaller gain:
-     a temperature offset that took the RMSE from 2.29 to 1.02 kPa scored -40 (n_eff 26)
-     while fibre contact, at 1.39 kPa, scored -44 (n_eff 46);
+   * delta AICc with an effective sample size, ``n_eff ln(S1/S0) + 2 k + c(K1) - c(K0)``
+     (c the small-sample term 2K(K+1)/(n_eff-K-1) of all K parameters, :func:`delta_aicc`),
+     at most :data:`DELTA_AIC_MAX` (``delta_aicc_eff``; ``delta_aic_eff`` is the plain AIC
+     on the same n_eff). One n_eff for every candidate of a step (:func:`common_n_eff`: that
+     of the refit with the lowest cost, the model closest to the global one -- the rule of
+     quasi-AIC, where the overdispersion is estimated once from the global model and used
+     for all models compared), counting a residual that replicates share once
+     (:func:`replicate_n_eff`: specimen scatter and noise are independent between specimens,
+     a misfit is not). With each candidate's own n_eff, a candidate that removes more of the
+     structured misfit leaves residuals that are *more* autocorrelated relative to their
+     size, so its n_eff falls and the better fit got the smaller gain: a temperature offset
+     that took the RMSE from 2.29 to 1.02 kPa scored -40 (n_eff 26) while fibre contact, at
+     1.39 kPa, scored -44 (n_eff 46). Counting 11 curves as 11 when three replicates share
+     their residual (correlation 0.95 on clean series, the specimens' h(x) against the card's)
+     made a fibre_contact that took up that shared residual look like evidence;
    * the 95 % interval (Wald, autocorrelation-inflated, from the fit engine) of at least
      one effect parameter excludes its no-effect value, and no effect parameter ran to the
      edge of its plausible range;
@@ -354,6 +360,7 @@ class Assessment:
     names: list = field(default_factory=list)
     n_eff: float | None = None
     flagged_left: dict | None = None
+    delta_aicc: float | None = None
 
     @property
     def effects(self) -> list[str]:
@@ -374,7 +381,7 @@ class Assessment:
                 "flagged_cells_rms_kPa_after": _r(self.flagged_after_kPa),
                 "held_out_rmse_before": _r(self.held_out_before), "held_out_rmse_after": _r(self.held_out_after),
                 "effect_share_in_flagged_cells": _r(self.share, 4),
-                "n_eff_common": _r(self.n_eff, 4),
+                "n_eff_common": _r(self.n_eff, 4), "delta_aicc_eff": _r(self.delta_aicc),
                 **({"flagged_cells_left": self.flagged_left} if self.flagged_left else {}),
                 "rmse_kPa_after": _r(self.fit.get("rmse_kPa")),
                 "parameters": {p: _r(self.fit["values"][p]) for n in self.effects
@@ -442,6 +449,21 @@ def cancellation(cand: dict, effects: Sequence[str], locator) -> float:
     together = rms(ys[0], ys[1])
     alone = sum(rms(ys[0], y) for y in ys[2:])
     return together / alone if alone > 0 else 1.0
+
+
+def aicc_correction(n_eff: float, k: int) -> float:
+    """The small-sample term of AICc, 2 k (k + 1) / (n - k - 1) (Hurvich & Tsai 1989; Burnham &
+    Anderson advise AICc whenever n/k < 40 -- here n_eff is 15-50 for 4-7 parameters); inf
+    when n_eff <= k + 1."""
+    d = n_eff - k - 1.0
+    return 2.0 * k * (k + 1.0) / d if d > 0 else float("inf")
+
+
+def delta_aicc(n_eff: float, S0: float, S1: float, k0: int, k1: int) -> float:
+    """AICc of a model with ``k1`` parameters and weighted sum of squares ``S1`` minus that of
+    one with ``k0`` and ``S0``, both on the effective sample size ``n_eff``."""
+    return (n_eff * math.log(max(S1, 1e-300) / max(S0, 1e-300)) + 2.0 * (k1 - k0)
+            + aicc_correction(n_eff, k1) - aicc_correction(n_eff, k0))
 
 
 def common_n_eff(fits: Sequence[dict], locator=None) -> float | None:
@@ -555,11 +577,14 @@ def assess(current: dict, cand: dict, effect, locator, flagged_keys,
     a = Assessment(effect, cand, daic, excl, before, after)
     a.names = names
     a.n_eff = n_eff
+    k1 = len(cand["free"])
+    k0 = len(current["free"]) if "free" in current else k1 - k
+    a.delta_aicc = delta_aicc(n_eff, S0, S1, k0, k1)
     a.share = effect_share(cand, names, locator, flagged_keys, yardstick) if yardstick is not None else None
     if not cand["converged"]:
         a.reasons.append("the refit did not converge")
-    if daic > DELTA_AIC_MAX:
-        a.reasons.append(f"delta AIC (effective sample size) {daic:.1f} > {DELTA_AIC_MAX:g}")
+    if a.delta_aicc > DELTA_AIC_MAX:
+        a.reasons.append(f"delta AICc (effective sample size {n_eff:.3g}) {a.delta_aicc:.1f} > {DELTA_AIC_MAX:g}")
     if not excl:
         a.reasons.append("the 95 % interval of its parameters includes 'no effect'" if len(names) == 1 else
                          "for one of the pair the 95 % interval of its parameters includes 'no effect'")
@@ -599,7 +624,11 @@ def best_of(accepted: Sequence[Assessment]) -> Assessment:
     autocorrelated as these (a few effective points per curve) AIC differences of a few
     units are noise, while a left-out rate is an independent test.
     """
-    return min(accepted, key=lambda a: (round(a.held_out_after, 9), a.delta_aic_eff))
+    return min(accepted, key=lambda a: (round(a.held_out_after, 9), _aicc(a)))
+
+
+def _aicc(a: Assessment) -> float:
+    return a.delta_aicc if a.delta_aicc is not None else a.delta_aic_eff
 
 
 # --- identifiability -------------------------------------------------------------------------
