@@ -299,12 +299,18 @@ def _locate(run: _Run, state0: dict) -> _Located:
     realisation = realisation_variance(locator, base, state0["values"], state0["jacobian"],
                                        state0["w"], active, n_boot=run.n_boot, seed=run.seed)
     map0 = locator.map(state0["model_kPa"], realisation=realisation)
-    yard = {"cv": map0.cv, "realisation": realisation, "cv_assumed": map0.cv_assumed}
+    yard = {"cv": map0.cv, "realisation": realisation, "cv_assumed": map0.cv_assumed,
+            "phase_corr": map0.phase_corr}
     if map0.cv_assumed:
         run.warnings.append("no replicates (several recordings at one rate): specimen scatter "
                             "could not be measured and is assumed to be 3 % of the stress level")
     features0 = locator.features(state0["model_kPa"])
     checks = datachecks.run_checks(base.recordings)
+    moving = [r.source for r in base.recordings if (datachecks.hold_at_rest(r) or {}).get("at_rest") is False]
+    if moving:
+        run.warnings.append(f"{len(moving)} recording(s) ({', '.join(moving[:3])}{', ...' if len(moving) > 3 else ''}): "
+                            "the stress rises before the detected start of motion (the ply already moves, "
+                            "e.g. inside an actuator start-up); those samples are not used as the load-cell zero")
     run.lap("locate")
     return _Located(locator, realisation, map0, yard, features0, checks, active)
 
@@ -459,7 +465,9 @@ def _selection_step(run: _Run, loc: _Located, sel: _Selected, step: int, loro_cu
     fixed = sel.fixed
     fits = _refit_candidates(run, current, [([s.effect], s.estimate) for s in top], fixed,
                              f"candidate refits {step + 1}")
-    ass = [select.assess(current, f, s.effect, locator, flagged, yard) for s, f in zip(top, fits)]
+    n_eff = select.common_n_eff(fits, locator)
+    ass = [select.assess(current, f, s.effect, locator, flagged, yard, n_eff=n_eff, to_noise=not continuation)
+           for s, f in zip(top, fits)]
     cheap_ok = _few_rates(run, loc, [a for a in ass if a.passes_cheap()])
     loro_cur = _held_out(run, current, cheap_ok, fixed, loro_cur, f"held-out rates {step + 1}")
     if step == 0:
@@ -467,7 +475,7 @@ def _selection_step(run: _Run, loc: _Located, sel: _Selected, step: int, loro_cu
     accepted = [a for a in ass if a.accepted]
     room = run.max_effects - _n_found(sel)
     if not accepted and room >= 2 and len(top) >= 2 and not continuation:
-        pairs, loro_cur = _try_pairs(run, loc, sel, top, loro_cur, step)
+        pairs, loro_cur = _try_pairs(run, loc, sel, top, loro_cur, step, fits)
         ass += pairs
         accepted = [a for a in pairs if a.accepted]
     if step == 0:
@@ -488,7 +496,8 @@ def _selection_step(run: _Run, loc: _Located, sel: _Selected, step: int, loro_cu
     return True, best.loro
 
 
-def _try_pairs(run: _Run, loc: _Located, sel: _Selected, top: list, loro_cur, step: int) -> list:
+def _try_pairs(run: _Run, loc: _Located, sel: _Selected, top: list, loro_cur, step: int,
+               single_fits: Sequence[dict] = ()) -> list:
     """Pairs of the promising candidates, refitted together and assessed as one addition
     (two effects at once, e.g. slack with contact-area loss, where neither alone removes
     enough of the flagged misfit to be accepted)."""
@@ -499,7 +508,8 @@ def _try_pairs(run: _Run, loc: _Located, sel: _Selected, top: list, loro_cur, st
     current = sel.current
     fits = _refit_candidates(run, current, [([a.effect, b.effect], {**a.estimate, **b.estimate}) for a, b in pairs],
                              sel.fixed, f"pair refits {step + 1}")
-    ass = [select.assess(current, f, [a.effect, b.effect], loc.locator, sel.flagged, loc.yard)
+    n_eff = select.common_n_eff(list(single_fits) + list(fits), loc.locator)
+    ass = [select.assess(current, f, [a.effect, b.effect], loc.locator, sel.flagged, loc.yard, n_eff=n_eff)
            for (a, b), f in zip(pairs, fits)]
     cheap_ok = _few_rates(run, loc, [x for x in ass if x.passes_cheap()])
     loro_cur = _held_out(run, current, cheap_ok, sel.fixed, loro_cur, f"held-out rates, pairs {step + 1}")
@@ -514,16 +524,11 @@ def _rivals(best, accepted: list) -> list:
     for a in accepted:
         if a is best:
             continue
-        if (a.delta_aic_eff - best.delta_aic_eff <= AMBIGUITY_DAIC
+        if (select._aicc(a) - select._aicc(best) <= AMBIGUITY_DAIC
                 and a.held_out_after <= (1.0 + AMBIGUITY_HELD_OUT) * best.held_out_after):
             out.append(a)
-    out.sort(key=lambda a: (a.held_out_after, a.delta_aic_eff))
+    out.sort(key=lambda a: (a.held_out_after, select._aicc(a)))
     return out[:2]
-
-
-def _k_effects(state: dict) -> int:
-    """Number of fitted effect parameters of a model state."""
-    return len([p for n in state["effects"] for p in get_effect(n).parameter_names if p in state["free"]])
 
 
 def _parsimony(run: _Run, loc: _Located, sel: _Selected) -> None:
@@ -537,9 +542,11 @@ def _parsimony(run: _Run, loc: _Located, sel: _Selected) -> None:
     The simpler explanations are the single effects refitted in the first step whose refit
     converged, whose parameter interval excludes "no effect" and whose delta AIC against the
     data-informed model is at most ``DELTA_AIC_MAX`` (accepted or not: a single effect may fail
-    the flagged-cell rule and still fit about as well as a pair). The criterion is delta AIC on
-    the effective sample size of the larger model, its extra parameters counted:
-    d = n_eff(M) ln(S_M / S_C) + 2 (k_M - k_C). With d > -PARSIMONY_DAIC for some single C:
+    the flagged-cell rule and still fit about as well as a pair). The criterion is delta AICc on
+    the effective sample size of the larger model (replicate-aware), its extra parameters
+    counted: d = n_eff(M) ln(S_M / S_C) + 2 (k_M - k_C) + c(k_M) - c(k_C), c the small-sample
+    term (:func:`plyfit.diagnose.select.aicc_correction`). With d > -PARSIMONY_DAIC for some
+    single C:
 
     * C one of the final model's own effects: the extra effect is not needed -- when C alone
       leaves no significant cell and passes the adequacy test, C replaces the model;
@@ -552,12 +559,12 @@ def _parsimony(run: _Run, loc: _Located, sel: _Selected) -> None:
     if len(found) < 2 or not sel.singles:
         return
     M = sel.current
-    rivals = [(d, a) for d, a in _all_singles(sel, M) if d > -PARSIMONY_DAIC]
+    rivals = [(d, a) for d, a in _all_singles(sel, M, loc.locator) if d > -PARSIMONY_DAIC]
     cancel = select.cancellation(M, found, loc.locator)
     if not rivals and cancel < CANCEL_RATIO:
         # effects that largely cancel each other: the data see their difference, which a single
         # effect that is significant on its own may explain as well (AIC margin or not)
-        rivals = [(d, a) for d, a in _all_singles(sel, M) if a.effect not in found]
+        rivals = [(d, a) for d, a in _all_singles(sel, M, loc.locator) if a.effect not in found]
     if not rivals:
         return
     d, a = max(rivals, key=lambda t: t[0])          # the simpler model that M beats least
@@ -591,16 +598,18 @@ def _parsimony(run: _Run, loc: _Located, sel: _Selected) -> None:
     sel.ambiguous = [{"step": "parsimony", "best": aM, "rivals": [a], "current": sel.data_state}]
 
 
-def _all_singles(sel: _Selected, M: dict) -> list:
+def _all_singles(sel: _Selected, M: dict, locator=None) -> list:
     """(d, assessment) of every first-step single effect significant on its own (refit
-    converged, interval excludes "no effect", delta AIC <= DELTA_AIC_MAX); d = delta AIC of
-    the model ``M`` against it (n_eff of M, M's extra parameters counted)."""
+    converged, interval excludes "no effect", delta AICc <= DELTA_AIC_MAX); d = delta AICc of
+    the model ``M`` against it (n_eff of M, counting residuals its replicates share once,
+    :func:`plyfit.diagnose.select.replicate_n_eff`; all parameters counted)."""
+    n_eff = select.replicate_n_eff(M, locator) if locator is not None else M["n_eff"]
     out = []
     for a in sel.singles:
         C = a.fit
-        if not (C["converged"] and a.ci_excludes_null and a.delta_aic_eff <= select.DELTA_AIC_MAX):
+        if not (C["converged"] and a.ci_excludes_null and select._aicc(a) <= select.DELTA_AIC_MAX):
             continue
-        d = M["n_eff"] * math.log(max(M["cost"], 1e-300) / max(C["cost"], 1e-300)) + 2.0 * (_k_effects(M) - _k_effects(C))
+        d = select.delta_aicc(n_eff, C["cost"], M["cost"], len(C["free"]), len(M["free"]))
         out.append((d, a))
     return out
 
@@ -768,6 +777,11 @@ SEPARATING_TESTS = {
         "stress, a change of fibre contact does not",
     frozenset({"contact_area_loss", "load_offset"}):
         "a longer slow test: a drift grows with time, an area loss with displacement and stress",
+    frozenset({"load_offset", "actuator_ramp"}):
+        "samples logged at rest before the ply moves, with the measured position: a load-cell offset "
+        "is there at rest and stays flat; an actuator start-up shows as a d(t) that lags V t and a "
+        "stress that rises only once the ply moves (already in the first samples when the file "
+        "starts inside the start-up)",
     frozenset({"slack", "actuator_ramp"}):
         "the displacement of the ply itself (e.g. a mark filmed at the pad edge): a slack is the "
         "same travel at every rate, an actuator ramp a lag growing with the rate",
@@ -815,7 +829,8 @@ def _ambiguity(run: _Run, sel: _Selected, findings: list[dict]) -> tuple[list, s
         best, rivals = amb["best"], amb["rivals"]
         cands = [_candidate(best, amb["current"])] + [_candidate(r, amb["current"]) for r in rivals]
         return cands[:3], _separating_test(best.effects, rivals[0].effects)
-    has_pre = any(getattr(r, "pre_motion", None) for r in run.base.recordings)
+    # samples before motion that measure the load-cell zero: at rest (datachecks.hold_at_rest)
+    has_pre = any((datachecks.hold_at_rest(r) or {}).get("at_rest") for r in run.base.recordings)
     for f in findings:
         if f["effect"] == "load_offset" and f.get("evidence", {}).get("source", "").startswith("model") and not has_pre:
             off = f["parameters"].get("offset_kPa", {})
