@@ -1,7 +1,7 @@
 """Benchmarks of `plyfit campaign`: recovery of the laws over seeds, and the speed-up of --workers.
 
     nice -n 15 python benchmarks/bench_campaign.py --coverage 5   # 3 scenarios x 5 seeds, ~2 min each
-    python benchmarks/bench_campaign.py --speed                    # sample campaign, --workers 1 vs 2
+    nice -n 10 python benchmarks/bench_campaign.py --speed --repeat 3   # sample campaign, --workers 1 vs 2
 
 Coverage study (printed; every campaign appended to --results, JSON lines, a rerun skips what
 is there): campaigns at 370, 385 and 400 C from the INDEPENDENT generator
@@ -340,7 +340,16 @@ def _replay(log: list[dict], workers: int, cpu: bool = False) -> dict:
     return out
 
 
-def speed(workers: int = 2) -> None:
+def speed(workers: int = 2, repeat: int = 1) -> None:
+    """``repeat`` pairs of runs (serial, then ``workers``), each as :func:`speed_pair`; the
+    speed-ups and their median."""
+    ups = [speed_pair(workers) for _ in range(repeat)]
+    if repeat > 1:
+        print(f"speed-ups of {repeat} pairs: " + ", ".join(f"{u:.2f}x" for u in ups)
+              + f"; median {float(np.median(ups)):.2f}x")
+
+
+def speed_pair(workers: int = 2) -> float:
     import plyfit.campaign.run as run_mod
     path = ROOT / "sample_data" / "c_peek_campaign" / "campaign.yaml"
     camp = load_campaign(path)
@@ -379,8 +388,9 @@ def speed(workers: int = 2) -> None:
               + f") against {base:.1f} s serial: {base / ideal:.2f}x")
     print(f"speed-up {times[1] / times[workers]:.2f}x with {workers} workers on {os.cpu_count()} cores; "
           f"documents identical: {docs[1] == docs[workers]}")
-    print(f"settings: " + ", ".join(f"{k} {outs[1].settings[k]}" for k in ("starts", "segments", "grid_points",
+    print("settings: " + ", ".join(f"{k} {outs[1].settings[k]}" for k in ("starts", "segments", "grid_points",
                                                                           "interlayer_bootstrap", "profiles")))
+    return times[1] / times[workers]
 
 
 def main() -> None:
@@ -391,6 +401,7 @@ def main() -> None:
     ap.add_argument("--results", type=Path, default=ROOT / "benchmarks" / "results" / "campaign_coverage.jsonl")
     ap.add_argument("--speed", action="store_true")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=1, help="--speed: pairs of runs (serial, then --workers)")
     a = ap.parse_args()
     print(f"plyfit campaign benchmark; cpu count {os.cpu_count()}", flush=True)
     if a.coverage:
@@ -399,7 +410,7 @@ def main() -> None:
         a.results.parent.mkdir(parents=True, exist_ok=True)
         coverage(a.coverage, a.scenarios.split(","), a.results, a.seed_offset)
     if a.speed:
-        speed(a.workers)
+        speed(a.workers, a.repeat)
     if not (a.coverage or a.speed):
         ap.print_help()
 
