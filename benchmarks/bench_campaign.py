@@ -2,6 +2,7 @@
 
     nice -n 15 python benchmarks/bench_campaign.py --coverage 5   # 3 scenarios x 5 seeds, ~2 min each
     nice -n 10 python benchmarks/bench_campaign.py --speed --repeat 3   # sample campaign, --workers 1 vs 2
+    nice -n 10 python benchmarks/bench_campaign.py --concurrency 3      # one job alone vs two at once
 
 Coverage study (printed; every campaign appended to --results, JSON lines, a rerun skips what
 is there): campaigns at 370, 385 and 400 C from the INDEPENDENT generator
@@ -41,7 +42,9 @@ that the figure can be judged under load:
 * ``ideal``: the two-worker wall time that the serial run's job times allow -- the jobs
   replayed in the pool's order (first in, first out, follow-up jobs queued as their job
   ends) on two idle workers, plus the parent's serial time (Amdahl). A measured speed-up
-  below it on a busy machine is the load's doing, not the job structure's.
+  below it on a busy machine is the load's doing, not the job structure's;
+* the CPU seconds that *other* processes used during each run (/proc/stat minus this
+  process and its workers): the load average also counts this benchmark's own processes.
 """
 from __future__ import annotations
 
@@ -340,6 +343,20 @@ def _replay(log: list[dict], workers: int, cpu: bool = False) -> dict:
     return out
 
 
+def _busy_seconds() -> float:
+    """CPU seconds all processes of the machine have used so far (/proc/stat, not idle/iowait)."""
+    with open("/proc/stat") as fh:
+        v = [int(x) for x in fh.readline().split()[1:]]
+    return (sum(v[:8]) - v[3] - v[4]) / os.sysconf("SC_CLK_TCK")
+
+
+def _own_seconds() -> float:
+    """CPU seconds of this process and its reaped children (the pool's workers, once closed)."""
+    import resource
+    return sum(getattr(resource.getrusage(who), f) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+               for f in ("ru_utime", "ru_stime"))
+
+
 def speed(workers: int = 2, repeat: int = 1) -> None:
     """``repeat`` pairs of runs (serial, then ``workers``), each as :func:`speed_pair`; the
     speed-ups and their median."""
@@ -360,9 +377,11 @@ def speed_pair(workers: int = 2) -> float:
         run_mod.open_pool = lambda *a, **k: pools.append(TimedPool(real_open(*a, **k))) or pools[-1]
         try:
             load = os.getloadavg()[0]
+            b0, o0 = _busy_seconds(), _own_seconds()
             t0, c0 = time.perf_counter(), time.process_time()
             out = run_campaign(camp, workers=w)
             times[w], cpu_parent = time.perf_counter() - t0, time.process_time() - c0
+            others = (_busy_seconds() - b0) - (_own_seconds() - o0)
         finally:
             run_mod.open_pool = real_open
         logs[w], outs[w] = pools[0].log, out
@@ -370,7 +389,8 @@ def speed_pair(workers: int = 2) -> float:
         docs[w] = json.dumps({k: v for k, v in d.items() if k != "execution"}, sort_keys=True)
         rows = _stage_rows(logs[w])
         parent = times[w] - sum(out.seconds.get(st, 0.0) for st in rows)
-        print(f"--workers {w}: {times[w]:.1f} s (load average before: {load:.2f}; after: {os.getloadavg()[0]:.2f}); "
+        print(f"--workers {w}: {times[w]:.1f} s (load average before: {load:.2f}; after: {os.getloadavg()[0]:.2f}; "
+              f"other processes used {max(others, 0.0):.1f} CPU s meanwhile, {max(others, 0.0) / times[w]:.2f} cores); "
               "stages " + ", ".join(f"{k} {v:.1f} s" for k, v in out.seconds.items()), flush=True)
         for st, r in rows.items():
             print(f"    {st}: {r['jobs']} jobs, wall {r['wall']:.1f} s (CPU {r['cpu']:.1f} s) summed, "
@@ -393,6 +413,39 @@ def speed_pair(workers: int = 2) -> float:
     return times[1] / times[workers]
 
 
+def _condition_fit_seconds(label: str) -> tuple[float, float]:
+    """One condition fit of the sample campaign (a job of the campaign): wall and CPU seconds."""
+    from plyfit.campaign.run import INTERLAYER_BOOTSTRAP, ConditionJob, fit_condition, load_conditions
+    from plyfit.fit.predictor import base_specs, resolve_names
+    camp = load_campaign(ROOT / "sample_data" / "c_peek_campaign" / "campaign.yaml")
+    recs, _ = load_conditions(camp)
+    s = {"interlayer_bootstrap": INTERLAYER_BOOTSTRAP, **camp.fit}
+    s["free"] = resolve_names(s["free"], base_specs(camp.card.parameters))
+    i = [c.label for c in camp.conditions].index(label)
+    t0, c0 = time.perf_counter(), time.process_time()
+    fit_condition(ConditionJob(label, camp.conditions[i].card, recs[i], s))
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
+def concurrency(rounds: int = 3) -> None:
+    """What two workers can give on this machine at all: the same job (the sample's T385 fit)
+    alone on one worker, then two copies at once on two; per-job slowdown = mean time of the
+    two / time alone (1.0 on two independent cores). Bounds any --workers 2 speed-up by
+    2 / slowdown."""
+    from plyfit.parallel import ProcessPool, Task
+    with ProcessPool(2) as pool:
+        pool.run([Task(k, _condition_fit_seconds, ("T385",)) for k in range(2)])     # warm up
+        for _ in range(rounds):
+            b0, o0 = _busy_seconds(), _own_seconds()
+            alone = pool.run([Task("a", _condition_fit_seconds, ("T385",))])["a"]
+            both = pool.run([Task(k, _condition_fit_seconds, ("T385",)) for k in range(2)])
+            mean = sum(w for w, _ in both.values()) / 2
+            print(f"alone {alone[0]:.2f} s (CPU {alone[1]:.2f} s); two at once "
+                  + ", ".join(f"{w:.2f} s (CPU {c:.2f} s)" for w, c in both.values())
+                  + f"; per-job slowdown {mean / alone[0]:.2f}x, at most {2 * alone[0] / mean:.2f}x from two workers "
+                  f"(load average {os.getloadavg()[0]:.2f}, incl. this benchmark)", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--coverage", type=int, default=0, help="seeds per scenario")
@@ -402,6 +455,8 @@ def main() -> None:
     ap.add_argument("--speed", action="store_true")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=1, help="--speed: pairs of runs (serial, then --workers)")
+    ap.add_argument("--concurrency", type=int, default=0, metavar="ROUNDS",
+                    help="one job alone vs two copies at once (what two workers can give on this machine)")
     a = ap.parse_args()
     print(f"plyfit campaign benchmark; cpu count {os.cpu_count()}", flush=True)
     if a.coverage:
@@ -411,7 +466,9 @@ def main() -> None:
         coverage(a.coverage, a.scenarios.split(","), a.results, a.seed_offset)
     if a.speed:
         speed(a.workers, a.repeat)
-    if not (a.coverage or a.speed):
+    if a.concurrency:
+        concurrency(a.concurrency)
+    if not (a.coverage or a.speed or a.concurrency):
         ap.print_help()
 
 
