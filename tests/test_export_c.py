@@ -144,12 +144,13 @@ def test_the_kernel_is_the_law_on_every_verification_history(exported):
         assert np.allclose(c_state, ref_state, rtol=1e-9, atol=1e-9 * max(1.0, peak)), case.name
 
 
-@pytest.mark.parametrize("flags, segments", [(["-DPLYFIT_LAW_SCALAR"], 10), ([], 7),
+@pytest.mark.parametrize("flags, segments", [(["-DPLYFIT_LAW_SCALAR"], 10), ([], 7), ([], 1),
                                              (["-O3", "-march=native"], 10)],
-                         ids=["scalar", "padded-lanes", "native"])
+                         ids=["scalar", "padded-lanes", "one-segment", "native"])
 def test_every_build_of_the_kernel_is_the_law(peek, tmp_path, flags, segments):
-    """The scalar build (libm), segments that do not fill the last vector, and the machine's
-    own instruction set: each is the law to rounding on the verification set."""
+    """The scalar build (libm), segments that do not fill the last vector, a single segment
+    (scalar by construction), and the machine's own instruction set: each is the law to
+    rounding on the verification set."""
     if "-march=native" in flags:
         probe = subprocess.run([CC, "-march=native", "-x", "c", "-c", "-o", "/dev/null", "-"],
                                input="int x;", capture_output=True, text=True)
@@ -162,15 +163,6 @@ def test_every_build_of_the_kernel_is_the_law(peek, tmp_path, flags, segments):
     law = Law(model.constants)
     for case, (c_out, _), (ref, _) in zip(cases, results, sup.law_run_all(law, cases)):
         assert np.max(np.abs(c_out - ref)) <= 1e-9 * sup.peak_of(ref), (flags, case.name)
-
-
-def test_a_single_segment_kernel_is_the_law(peek, tmp_path):
-    model = ExportModel.build(peek, reduce_order(peek, segments=1))
-    exe = build(model, tmp_path)
-    cases = [sup.constant(125.0, 1.0, 1e-3), sup.reversal(1e-3), sup.turn_90(1e-3)]
-    _, results = run(exe, cases, tmp_path)
-    for case, (c_out, _), (ref, _) in zip(cases, results, sup.law_run_all(Law(model.constants), cases)):
-        assert np.max(np.abs(c_out - ref)) <= 1e-9 * sup.peak_of(ref), case.name
 
 
 def test_the_kernel_reproduces_simulate_where_the_increments_resolve_the_history(exported, peek):
