@@ -172,6 +172,17 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
             e_hat, se = ev.get("activation_energy_J_mol"), ev.get("activation_energy_se_J_mol")
             ok = kinds[n] == "arrhenius" and e_hat is not None and se is not None and abs(e_hat - E) <= 1.96 * se
             e_gls.setdefault(n, {})[tag_] = bool(ok)
+    # the Arrhenius alternative of every parameter (whatever kind was chosen): is the truth --
+    # 0 for a constant parameter -- inside its 95 % interval? Interval honesty apart from selection.
+    alt = {}
+    for n, law in truth.items():
+        a_ = laws[n]["evidence"].get("arrhenius_alternative")
+        if a_:
+            E = law.activation_energy_J_mol if law.kind == "arrhenius" else 0.0
+            lo, hi = a_["activation_energy_ci95"]
+            alt[n] = {"E": a_["activation_energy_J_mol"], "ci95": [lo, hi], "z": a_["slope_z"],
+                      "truth": E, "inside": bool(lo <= E <= hi)}
+    share = next((laws[n]["evidence"].get("between_conditions") for n in truth), None)
     rows = []
     for h in doc["held_out"]:
         rows.append({"temperature_C": h["temperature_C"], "ratio_to_own_fit": h["rmse_kPa_predicted"] / h["rmse_kPa_own_fit"],
@@ -185,6 +196,7 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
             "E": {n: (laws[n].get("activation_energy_J_mol"), laws[n].get("activation_energy_ci95")) for n in truth},
             "E_statistical": {n: laws[n]["evidence"].get("interval", {}).get(energy_name(n), {}).get("ci95_statistical")
                               for n in truth if laws[n]["kind"] == "arrhenius"},
+            "alternative": alt, "tau2": (share or {}).get("tau2"),
             "held_out": rows, "seconds": seconds, "seconds_stages": dict(out.seconds),
             "interlayer_bootstrap": out.settings.get("interlayer_bootstrap")}
 
@@ -240,6 +252,23 @@ def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0) 
     print(f"           E inside the joint fit's 95 % interval: total {k1}/{n1} {w(k1, n1)}; its statistical part "
           f"alone {k2}/{n2} {w(k2, n2)}")
     print(f"           E inside the law-stage GLS 1.96 se (kind right): total {kg1}/{ng1}; statistical only {kg2}/{ng2}")
+    alts = [a for r in rows for a in r.get("alternative", {}).values()]
+    if alts:
+        for label, sel in (("Arrhenius", lambda a: a["truth"] != 0), ("constant (E = 0)", lambda a: a["truth"] == 0)):
+            sub = [a for a in alts if sel(a)]
+            k = sum(a["inside"] for a in sub)
+            sig = sum(abs(a["z"]) > 1.96 for a in sub)
+            print(f"           all-Arrhenius alternative, truly {label}: truth inside the 95 % interval {k}/{len(sub)} "
+                  f"{w(k, len(sub))}; slope significant (|z| > 1.96) {sig}/{len(sub)} {w(sig, len(sub))}")
+        for n in dict.fromkeys(k for r in rows for k in r.get("alternative", {})):
+            sub = [r["alternative"][n] for r in rows if n in r.get("alternative", {})]
+            hw = [0.5 * (a["ci95"][1] - a["ci95"][0]) / 1e3 for a in sub]
+            print(f"             {n:12s} half-width of the E interval median {np.median(hw):.0f} kJ/mol "
+                  f"({min(hw):.0f}-{max(hw):.0f}); inside {sum(a['inside'] for a in sub)}/{len(sub)}")
+        t2 = [r["tau2"] for r in rows if r.get("tau2") is not None]
+        if t2:
+            print(f"           tau2 (share of each condition's own interlayer part): median {np.median(t2):.2f}, "
+                  f"range {min(t2):.2f}-{max(t2):.2f}")
     for label, sel in (("interpolated (385 C)", lambda t: abs(t - 385) < 1), ("extrapolated (370, 400 C)", lambda t: abs(t - 385) >= 1)):
         rat = [h["ratio_to_own_fit"] for r in rows for h in r["held_out"] if sel(h["temperature_C"])]
         if rat:

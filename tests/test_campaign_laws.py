@@ -191,8 +191,9 @@ def test_collinear_slopes_jointly_significant_are_both_kept():
 
 def test_collinear_pair_not_jointly_significant_is_made_constant():
     """The same correlation, but slopes along the poorly determined direction (opposite
-    signs with rho -0.95): jointly insignificant, so both constant; and with no correlation
-    the slopes at |z| ~1.8, jointly significant, are not held (the rule needs collinearity)."""
+    signs with rho -0.95): jointly insignificant, so both constant. Without correlation and
+    at |z| ~1.8 each, jointly significant: both held (the two terms of one rate law, Eq. 10,
+    are tested as a pair whatever their correlation); with the joint rule off, both constant."""
     temps = (370.0, 385.0, 400.0)
     se = [0.02, 0.30, 0.30, 0.04]
     x = np.array([1 / (t + 273.15) - 1 / 658.15 for t in temps])
@@ -208,7 +209,27 @@ def test_collinear_pair_not_jointly_significant_is_made_constant():
     z, chi2 = _hand_slope_tests(temps, slopes, cov)
     assert np.all(np.abs(z) < 1.96) and chi2 > 5.99, (z, chi2)   # jointly significant, uncorrelated
     laws, ev = select_laws(res, temps, NAMES, {}, 385.0)
-    assert all(laws[n].kind == "constant" for n in NAMES), ev
+    assert [laws[n].kind for n in NAMES] == ["constant", "arrhenius", "arrhenius", "constant"], ev
+    off, _ = select_laws(res, temps, NAMES, {}, 385.0, collinear=None)
+    assert all(off[n].kind == "constant" for n in NAMES)
+
+
+def test_slope_hardly_moving_a_significant_partner_is_made_constant():
+    """k_min significant alone (|z| ~3), a at |z| ~0.5 with rho -0.9: the pair is jointly
+    significant through k_min, but making a constant moves k_min's slope by |rho z_a| ~0.45 of
+    its standard errors (< 1): a is made constant, k_min stays Arrhenius with its slope."""
+    temps = (370.0, 385.0, 400.0)
+    se = [0.02, 0.30, 0.30, 0.04]
+    x = np.array([1 / (t + 273.15) - 1 / 658.15 for t in temps])
+    sxx = np.sum((x - x.mean()) ** 2)
+    # z of a in the pair's GLS, -0.5, from beta_a = -0.5 se_a/sqrt(sxx); k_min then at ~-3
+    slopes = [0.0, -3.0 * se[1] / math.sqrt(sxx), -0.5 * se[2] / math.sqrt(sxx), 0.0]
+    res, cov = _exact_results(temps, slopes, se, -0.9)
+    z, chi2 = _hand_slope_tests(temps, slopes, cov)
+    assert abs(z[1]) > 1.96 > abs(z[2]) and 0.9 * abs(z[2]) < 1.0 and chi2 > 5.99, (z, chi2)
+    laws, ev = select_laws(res, temps, NAMES, {}, 385.0)
+    assert [laws[n].kind for n in NAMES] == ["constant", "arrhenius", "constant", "constant"], ev
+    assert "held_with" not in ev["a"]
 
 
 def _per_condition_gls(thetas, weights, xs, slopes):
@@ -258,3 +279,90 @@ def test_stacked_gls_with_independent_conditions_is_the_per_condition_gls():
     for k in ("alpha", "beta", "beta_se", "alpha_se"):
         assert np.allclose(np.nan_to_num(g1[k]), np.nan_to_num(g2[k]), rtol=1e-10, atol=1e-14), k
     assert g1["chi2"] == pytest.approx(g2["chi2"], rel=1e-10) and g1["dof"] == g2["dof"]
+
+
+def test_collinear_slope_is_held_beside_a_partner_significant_alone():
+    """k_min not significant alone (|z| ~1.2), a significant alone (|z| ~2.6), slopes
+    correlated rho -0.95: making k_min constant would hand its share to a (its slope would
+    move by rho z_kmin of its standard errors), so both stay Arrhenius with the true
+    activation energies (exact data); G without a slope is made constant."""
+    temps = (370.0, 385.0, 400.0)
+    se = [0.02, 0.30, 0.30, 0.04]
+    x = np.array([1 / (t + 273.15) - 1 / 658.15 for t in temps])
+    sxx = np.sum((x - x.mean()) ** 2)
+    slopes = [0.0, -1.2 * se[1] / math.sqrt(sxx), -2.6 * se[2] / math.sqrt(sxx), 0.0]
+    res, cov = _exact_results(temps, slopes, se, -0.95)
+    z, chi2 = _hand_slope_tests(temps, slopes, cov)
+    assert abs(z[1]) < 1.96 < abs(z[2]) and chi2 > 5.99, (z, chi2)       # the premise, by hand
+    laws, ev = select_laws(res, temps, NAMES, {}, 385.0)
+    assert [laws[n].kind for n in NAMES] == ["constant", "arrhenius", "arrhenius", "constant"], ev
+    assert ev["k_min_per_s"]["held_with"]["parameter"] == "a"
+    for n, j in (("k_min_per_s", 1), ("a", 2)):
+        assert laws[n].activation_energy_J_mol == pytest.approx(-R * slopes[j], rel=1e-6)
+
+
+def _with_bootstrap(results, shifts):
+    """Give each 'fit' interlayer-bootstrap refits: refit k of condition c at ln p + shifts[c][k]."""
+    for r, sh in zip(results, shifts):
+        r.bootstrap = {"refits": [{"used": True, "values": {n: r.values[n] * math.exp(d) for n, d in zip(NAMES, row)}}
+                                  for row in sh]}
+    return results
+
+
+def _slopes(results, temps, st_kwargs):
+    from plyfit.campaign.laws import _weights, stacked_covariance
+    xs = [1 / (t + 273.15) - 1 / 658.15 for t in temps]
+    st = stacked_covariance(results, NAMES, xs=xs if st_kwargs.get("xs", True) else None,
+                            total=st_kwargs.get("total", True))
+    return st, gls_stacked(st["theta"], _weights(st["sigma"], st["informative"]), xs, 4, [0, 1, 2, 3])
+
+
+def test_interlayer_shift_common_to_all_conditions_cancels_in_the_slopes():
+    """Refit k moving every condition's ln p by the same amount (the card's h(x) wrong in one
+    way at every temperature) widens the values at T_ref but not the slopes: their standard
+    errors equal those without any interlayer part (the shift lies along the intercepts). The
+    same deviations taken as independent per condition (no temperatures for the share: the
+    fully independent model) widen the slopes."""
+    temps = (370.0, 385.0, 400.0)
+    se = [0.02, 0.30, 0.30, 0.04]
+    rng = np.random.default_rng(3)
+    common = rng.normal(0.0, 0.1, (8, 4))
+    base = _exact_results(temps, [0.0, -2000.0, -1000.0, 0.0], se, 0.0)[0]
+    st0, g0 = _slopes(base, temps, {"total": False})
+    res = _with_bootstrap(_exact_results(temps, [0.0, -2000.0, -1000.0, 0.0], se, 0.0)[0], [common] * 3)
+    st, g = _slopes(res, temps, {})
+    assert st["between_conditions"]["tau2"] == 0.0            # exact lines: no excess scatter
+    assert np.allclose(g["beta_se"], g0["beta_se"], rtol=1e-8)
+    assert np.all(g["alpha_se"] > g0["alpha_se"] * 1.05)
+    st_i, g_i = _slopes(res, temps, {"xs": False})
+    assert st_i["between_conditions"]["tau2"] == 1.0
+    assert np.all(g_i["beta_se"] > g0["beta_se"] * 1.05)
+
+
+def test_independent_share_follows_the_scatter_between_conditions():
+    """Paule-Mandel: conditions off their lines by more than the statistical part allows, with
+    interlayer deviations that would cover it only as each condition's own, give 0 < tau2 < 1
+    with chi2(tau2) = dof of the all-Arrhenius GLS; on their lines, tau2 = 0; two temperatures
+    (no degree of freedom), tau2 = 1."""
+    from plyfit.campaign.laws import _weights, pivot_stacked, with_share
+    temps = (360.0, 375.0, 390.0, 405.0)
+    se = [0.02, 0.30, 0.30, 0.04]
+    rng = np.random.default_rng(11)
+    res = _exact_results(temps, [0.0, -2000.0, -1000.0, 0.0], se, 0.0)[0]
+    kick = [0.06, -0.08, 0.07, -0.05]                          # 3 se of G off its line, alternating
+    for r, k in zip(res, kick):
+        r.values["G_Pa"] *= math.exp(k)
+        r.ci95["G_Pa"] = tuple(v * math.exp(k) for v in r.ci95["G_Pa"])
+    common = rng.normal(0.0, 0.2, (8, 4))                      # the same deviations at every condition
+    st, _ = _slopes(_with_bootstrap(res, [common] * 4), temps, {})
+    share = st["between_conditions"]
+    assert 0.0 < share["tau2"] < 1.0, share
+    xs = [1 / (t + 273.15) - 1 / 658.15 for t in temps]
+    s = with_share(st, share)
+    th, sig, _ = pivot_stacked(s, NAMES)
+    g = gls_stacked(th, _weights(sig, st["informative"]), xs, 4, [0, 1, 2, 3])
+    assert g["chi2"] == pytest.approx(g["dof"], rel=1e-4)
+    on_line = _with_bootstrap(_exact_results(temps, [0.0, -2000.0, -1000.0, 0.0], se, 0.0)[0], [common] * 4)
+    assert _slopes(on_line, temps, {})[0]["between_conditions"]["tau2"] == 0.0
+    two = _with_bootstrap(_exact_results(temps[:2], [0.0, -2000.0, -1000.0, 0.0], se, 0.0)[0], [common] * 2)
+    assert _slopes(two, temps[:2], {})[0]["between_conditions"]["tau2"] == 1.0

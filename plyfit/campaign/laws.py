@@ -12,18 +12,35 @@ fitted by generalised least squares (weights Sigma_c^-1: the within-condition co
 e.g. a with m through Eq. 10, are used, so a constant m sharpens the slope of a).
 
 Sigma is the conditions' *total* covariance when their fits ran an interlayer bootstrap
-(``plyfit campaign`` does, :data:`plyfit.campaign.run.INTERLAYER_BOOTSTRAP` realisations):
-the statistical part plus the covariance of the refits over other h(x) realisations
-(:func:`stacked_covariance`). G, above all, absorbs h(x) (the start-up slope is G V <1/h>),
-so without that part a difference between the specimen sets of two temperatures reads as a
-temperature law. The conditions' ln p are stacked (:func:`stacked_covariance`); their
-interlayer parts are taken as independent (another specimen set, with its own h(x), at each
-temperature), although ``plyfit campaign`` refits them on the same realisations: treating
-them as joint over those realisations would cancel in the slopes every shift common to all
-temperatures, also the part that is each specimen set's own, and made the slopes
-overconfident on data whose specimens each had their own h(x) (tried and measured on the
-shipped synthetic sample campaign: the slope of a came out z = -13.8 and its joint E interval
-[83, 112] kJ/mol missed the true 50 kJ/mol).
+(``plyfit campaign`` does, :data:`plyfit.campaign.run.INTERLAYER_BOOTSTRAP` realisations,
+the same realisations k at every temperature): the statistical part plus the covariance of
+the refits over other h(x) realisations (:func:`stacked_covariance`). G, above all, absorbs
+h(x) (the start-up slope is G V <1/h>). How that part is shared between temperatures decides
+the power of the slopes, and the data decide it (a random-effects model)::
+
+    Sigma = blockdiag(Sigma_stat,c) + (1 - tau2) S_joint + tau2 blockdiag(S_c)
+
+* ``S_joint`` = D^T D / K with D the stacked deviations of realisation k at every
+  condition: the card's h(x) is wrong in the same way at every temperature (one material,
+  one card), so this part is common to all conditions and cancels in the slopes;
+* ``blockdiag(S_c)``, the same deviations taken as independent between conditions: each
+  temperature's specimens had their own h(x), so a part of the h(x) error can be each
+  specimen set's own. Both have the same diagonal blocks S_c (each condition's interlayer
+  variance, that of its ``ci95_total``); they differ in the correlation between conditions;
+* ``tau2`` in [0, 1], the share of the h(x) error that is each condition's own, is estimated from the scatter of
+  the conditions about the largest model (every parameter Arrhenius) by the Paule-Mandel
+  rule (chi2(tau2) = dof: the estimator of between-study variance in meta-analysis): 0 when
+  the conditions scatter no more than their statistical and common parts say, 1 (the fully
+  independent model) when they scatter as much as that or more, and 1 without degrees of
+  freedom to judge it (two temperatures). Scatter beyond tau2 = 1 inflates the slopes'
+  standard errors by the Birge ratio.
+
+Measured on 22 campaigns of the independent generator (benchmarks/bench_campaign.py, the
+per-condition fits replayed): the conditions scatter *less* than their statistical parts
+alone say (chi2 0.0-0.9 on 1-3 dof, Birge ratios 0.03-0.9), tau2 = 0 in every one, and the
+all-Arrhenius slopes' 95 % intervals held the true activation energy 92 times out of 92 --
+while the fully independent model (what ``plyfit campaign`` used before) widened G's slope
+interval 3-5x (+-64 against +-13 to +-21 kJ/mol) and G's fall of -40 kJ/mol was never seen.
 Their effect on the joint fit's unknowns is :func:`propagated_interlayer_covariance`.
 
 a and m trade off through Eq. (10), k_max = k_min + a V^m: within one condition only the
@@ -35,27 +52,37 @@ covariances mapped by the delta method); with m constant, a_p and a have the sam
 activation energy, so the kind found for a_p is the kind of a.
 
 **Criterion** (decided here): backward elimination at the 5 % level with a joint rule for
-collinear slopes. Start with every parameter Arrhenius (kinds given in the campaign file stay
-as given); repeatedly make constant the parameter whose slope has the smallest
-|z| = |beta_j| / se(beta_j) among those with |z| <= 1.96 that are not *held*; stop when every
-remaining slope is significant at the 5 % level or held. Joint rule: the slopes of k_min and
-a (:data:`JOINT_PAIRS`), each with |z| <= 1.96, when their GLS estimates are correlated with
-|rho| >= :data:`COLLINEAR` (0.8: the
-correlation nearly triples the variance of each, 1 / (1 - rho^2) >= 2.8; set before the
-study and kept: 0.7 did better on the first seeds of benchmarks/bench_campaign.py but held
-spurious slopes on fresh ones, see the README), are held both
-when they are jointly significant (Wald chi2 of the pair above 5.99, its 5 % point with
-2 dof): the data then say that one of them depends on temperature but not which -- k_min and
-a trade off through Eq. (10), k_max = k_min + a V^m, so their slopes are strongly
-anti-correlated -- and making either constant hands its share to the other with an interval
-that no longer holds the truth. A slope with such a partner and not held is made constant
-only after the slopes without one (their removal sharpens the pair's joint test); a slope
-collinear with one that is significant alone is judged by its own z. se(beta) is
+the two terms of one rate law. Start with every parameter Arrhenius (kinds given in the
+campaign file stay as given); repeatedly make constant the parameter whose slope has the
+smallest |z| = |beta_j| / se(beta_j) among those with |z| <= 1.96 that are not *held*; stop
+when every remaining slope is significant at the 5 % level or held. Joint rule: k_min and a
+(:data:`JOINT_PAIRS`) are the two terms of k_max = k_min + a V^m, Eq. (10), so their slopes
+trade off (GLS correlations -0.7 to -0.96 on the benchmark's campaigns) and the data often
+say that one of them depends on temperature but not which. A slope j of the pair with
+|z_j| <= 1.96 is *held* while the pair is jointly significant (Wald chi2 of the two slopes
+above 5.99, its 5 % point with 2 dof) and either
+
+* the partner is not significant alone either (the pair carries the temperature dependence
+  together), or
+* the partner is, but making j constant would move the partner's slope by more than
+  :data:`SHIFT_LIMIT` (1) of its standard errors (the move is |rho z_j| se: the partner
+  would take j's share with an interval narrowed by sqrt(1 - rho^2), which then misses the
+  truth -- on the shipped sample, k_min at z = 1.94 beside a, rho -0.9, made constant, left a
+  at E = 101 +- 14 kJ/mol against its true 50).
+
+A partner significant alone and hardly moved (|rho z_j| <= 1) does not hold j: a constant a
+beside an Arrhenius k_min stays constant. A slope of the pair that is not held is made
+constant only after the slopes outside the pair (their removal sharpens the pair's joint
+test). Before this rule the pair was held only at |rho| >= 0.8 and with both slopes below
+1.96: on the 23 replayed benchmark campaigns (benchmarks/bench_campaign.py) that chose all
+four kinds right in 11, this rule in 16, with no constant parameter made Arrhenius in either
+(0 of 47) and the GLS intervals of the chosen Arrhenius slopes holding the truth 36 times of
+38 (28 of 33 before). se(beta) is
 inflated by the Birge ratio sqrt(chi2 / dof) when that exceeds 1 (scatter beyond the
 per-condition covariances -- specimen variation, model error -- must not count as
 evidence). ``evidence`` reports for each parameter its slope z and p-value in the last
 model that had it free, the step at which it was made constant, the partner that held it
-(``held_with``: partner, slope correlation, joint chi2 and p-value), the Birge ratio, and the
+(``held_with``: partner, slope correlation, joint chi2 and p-value, the partner's move in se), the Birge ratio, and the
 one-parameter weighted regression (:func:`regression`) with Delta AIC for reference.
 The GLS line is only the start of the joint fit (:mod:`plyfit.campaign.joint`), whose
 intervals are the ones to trust.
@@ -79,15 +106,15 @@ CHI2_2DOF_5PCT = float(_stats.chi2.ppf(0.95, 2))   # 5.99: joint test of two slo
 # plan with few rates, and then the pair is jointly significant through k_min alone and would
 # keep a constant G Arrhenius (seen on tests/test_campaign.py's tiny campaign).
 JOINT_PAIRS = frozenset({frozenset(("k_min_per_s", "a"))})
-COLLINEAR = 0.8   # |correlation| of two GLS slopes from which they are judged jointly (module docstring)
+SHIFT_LIMIT = 1.0  # a partner significant alone holds j when j's removal moves it by more (its se)
+COLLINEAR = 0.0    # |correlation| of the pair's slopes from which the joint rule applies (any: Eq. 10)
 CRITERION = ("backward elimination at the 5 % level: all parameters Arrhenius (given kinds fixed), "
              "then the parameter with the smallest |slope z| of ln p against 1/T is made constant while "
-             "|z| <= 1.96, except that the slopes of k_min and a, with |z| <= 1.96 each and correlated with "
-             "|rho| >= 0.8, "
-             "are both kept when jointly significant (Wald chi2, 2 dof, 5 %) and are otherwise removed "
-             "after the uncorrelated ones; generalised least squares with the conditions' covariances "
-             "(statistical + interlayer bootstrap, independent between conditions), se inflated by the "
-             "Birge ratio when > 1")
+             "|z| <= 1.96, except that a slope of k_min or a is held while the pair is jointly significant "
+             "(Wald chi2, 2 dof, 5 %) and the other is not significant alone or would move by more than one "
+             "standard error (|rho z|) without it; the pair's slopes not held are removed after the others; generalised least squares with the conditions' covariances "
+             "(statistical + interlayer bootstrap, a share tau2 of it each condition's own and the rest "
+             "common to all conditions, tau2 by Paule-Mandel), se inflated by the Birge ratio when > 1")
 
 
 @dataclass(frozen=True)
@@ -250,12 +277,13 @@ def pressure_trend(pressures_kPa: Sequence[float], points: Sequence[Point]) -> d
 
 # --- all parameters at once: generalised least squares and backward elimination ---------------
 
-def interlayer_deviations(res, names: Sequence[str]) -> np.ndarray | None:
+def interlayer_deviations(res, names: Sequence[str]) -> tuple[list[int], np.ndarray] | None:
     """The interlayer-bootstrap refits of one condition's fit (:mod:`plyfit.fit.bootstrap`) as
     deviations d_k = (q_h / q) (ln p_k - ln p_hat) of ``names`` (K x p; about the fit, as
     ``ci95_total``; q_h the Student-t 97.5 % quantile with K - 1 dof, q the fit's, so that
-    the diagonal of D R D + d^T d / K gives the half-widths of ``ci95_total``). None without
-    a usable bootstrap."""
+    the diagonal of D R D + d^T d / K gives the half-widths of ``ci95_total``), with the
+    indices k of the realisations used (the same k is the same h(x) at every condition of a
+    campaign). None without a usable bootstrap."""
     boot = getattr(res, "bootstrap", None)
     if not boot or not all(n in res.free for n in names):
         return None
@@ -268,7 +296,7 @@ def interlayer_deviations(res, names: Sequence[str]) -> np.ndarray | None:
     d = np.array([[math.log(refits[k]["values"][n]) for n in names] for k in used]) - hat
     q = float(res.settings.get("t_quantile", Z_CRITICAL))
     q_h = float(_stats.t.ppf(0.975, len(used) - 1))
-    return (q_h / q) * d
+    return used, (q_h / q) * d
 
 
 def _statistical_block(res, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -295,13 +323,15 @@ def _statistical_block(res, names: Sequence[str]) -> tuple[np.ndarray, np.ndarra
     return theta, sig, ok
 
 
-def stacked_covariance(results, names: Sequence[str], total: bool = True) -> dict:
+def stacked_covariance(results, names: Sequence[str], total: bool = True,
+                       xs: Sequence[float] | None = None) -> dict:
     """All conditions' ln p stacked (C p), their total covariance and the interlayer part of it.
 
-    Sigma = blockdiag(statistical covariances) + S_h, S_h = blockdiag(d_c^T d_c / K) from the
-    conditions' interlayer bootstraps (:func:`interlayer_deviations`), independent between
-    conditions: each temperature's specimens have their own h(x), so a shift common to the
-    realisations does not cancel in the slopes (module docstring). ``total`` False: S_h = 0.
+    Sigma = blockdiag(statistical covariances) + (1 - tau2) S_joint + tau2 blockdiag(S_c) (module
+    docstring): S_joint from the realisations that every condition with a bootstrap refitted,
+    S_c = d_c^T d_c / K_c each condition's own, tau2 by :func:`independent_share` on ``xs``
+    (1/T_c - 1/T_ref; None: tau2 = 1, the fully independent model). ``total`` False: no
+    interlayer part at all.
     """
     blocks = [_statistical_block(r, names) for r in results]
     p, C = len(names), len(results)
@@ -310,15 +340,71 @@ def stacked_covariance(results, names: Sequence[str], total: bool = True) -> dic
     stat = np.zeros((C * p, C * p))
     for c, b in enumerate(blocks):
         stat[c * p:(c + 1) * p, c * p:(c + 1) * p] = b[1]
-    S_h = np.zeros_like(stat)
+    S_ind = np.zeros_like(stat)
+    S_joint = np.zeros_like(stat)
     devs = [interlayer_deviations(r, names) for r in results] if total else [None] * C
     for c, d in enumerate(devs):
         if d is not None:
-            S_h[c * p:(c + 1) * p, c * p:(c + 1) * p] = d.T @ d / d.shape[0]
+            S_ind[c * p:(c + 1) * p, c * p:(c + 1) * p] = d[1].T @ d[1] / d[1].shape[0]
+    have = [c for c, d in enumerate(devs) if d is not None]
+    common = sorted(set.intersection(*(set(devs[c][0]) for c in have))) if have else []
+    if len(common) >= 2:
+        D = np.zeros((len(common), C * p))
+        for c in have:
+            row = {k: i for i, k in enumerate(devs[c][0])}
+            D[:, c * p:(c + 1) * p] = devs[c][1][[row[k] for k in common]]
+        S_joint = D.T @ D / len(common)
+    else:                    # no shared realisations: nothing known to be common
+        S_joint = S_ind.copy()
     mask = np.outer(ok, ok)
-    return {"theta": theta, "sigma": np.where(mask, stat + S_h, 0.0), "interlayer": np.where(mask, S_h, 0.0),
-            "informative": ok, "p": p, "n_conditions": C,
-            "bootstrap": any(d is not None for d in devs)}
+    st = {"theta": theta, "statistical": np.where(mask, stat, 0.0), "interlayer_joint": np.where(mask, S_joint, 0.0),
+          "interlayer_independent": np.where(mask, S_ind, 0.0), "informative": ok, "p": p, "n_conditions": C,
+          "bootstrap": bool(have)}
+    share = independent_share(st, xs, names) if (st["bootstrap"] and xs is not None) else \
+        {"tau2": 1.0, "rule": "fully independent (no temperatures given or no bootstrap)"}
+    return with_share(st, share)
+
+
+def with_share(st: dict, share: dict) -> dict:
+    """``st`` with ``sigma`` and ``interlayer`` for the independent share ``share['tau2']``."""
+    out = dict(st)
+    tau2 = float(share["tau2"])
+    out["interlayer"] = (1.0 - tau2) * st["interlayer_joint"] + tau2 * st["interlayer_independent"]
+    out["sigma"] = st["statistical"] + out["interlayer"]
+    out["between_conditions"] = share
+    return out
+
+
+def independent_share(st: dict, xs: Sequence[float], names: Sequence[str]) -> dict:
+    """tau2, the share of the conditions' own interlayer parts that their scatter calls for
+    (Paule-Mandel: the GLS of the largest model -- every parameter Arrhenius, a tested at its
+    pivot -- has chi2(tau2) = dof; module docstring). chi2 falls as tau2 grows; tau2 = 0 when
+    chi2(0) <= dof, 1 when chi2(1) >= dof or there is no degree of freedom."""
+    p = st["p"]
+    slopes = list(range(p))
+
+    def chi2(tau2: float) -> tuple[float, int]:
+        s = with_share(st, {"tau2": tau2})
+        th, sig, _ = pivot_stacked(s, names)
+        g = gls_stacked(th, _weights(sig, st["informative"]), xs, p, slopes)
+        return g["chi2"], g["dof"]
+
+    c0, dof = chi2(0.0)
+    out = {"rule": "Paule-Mandel on the all-Arrhenius model: chi2(tau2) = dof, tau2 in [0, 1]",
+           "chi2_at_0": c0, "dof": dof}
+    if dof <= 0:
+        out.update(tau2=1.0, note="no degree of freedom to judge the scatter between conditions: fully independent")
+    elif c0 <= dof:
+        out["tau2"] = 0.0
+    else:
+        c1, _ = chi2(1.0)
+        out["chi2_at_1"] = c1
+        if c1 >= dof:
+            out["tau2"] = 1.0
+        else:
+            from scipy.optimize import brentq
+            out["tau2"] = float(brentq(lambda t: chi2(t)[0] - dof, 0.0, 1.0, xtol=1e-6))
+    return out
 
 
 def _weights(sigma: np.ndarray, ok: np.ndarray) -> np.ndarray:
@@ -403,16 +489,16 @@ def propagated_interlayer_covariance(results, temperatures_C, names: Sequence[st
     The joint fit's unknowns are, to first order, the GLS combination u = K theta of the
     stacked per-condition estimates (u = (ln p_ref of every parameter, beta = -E/R of the
     Arrhenius ones); K = N^-1 A^T W with the total weights of :func:`stacked_covariance`), so
-    Var_h(u) = K S_h K^T (S_h the interlayer part: shared between conditions refitted on the
-    same realisations). Returned in the joint fit's spec names and x (ln p_ref; E in J/mol =
+    Var_h(u) = K S_h K^T (S_h the interlayer part, (1 - tau2) S_joint + tau2 blockdiag(S_c): the common
+    part shifts every ln p_ref but cancels in the slopes). Returned in the joint fit's spec names and x (ln p_ref; E in J/mol =
     -R beta); None when no condition has a bootstrap.
     """
-    st = stacked_covariance(results, names)
+    x0 = inverse_temperature(reference_temperature_C)
+    xs = [inverse_temperature(t) - x0 for t in temperatures_C]
+    st = stacked_covariance(results, names, xs=xs)
     if not st["bootstrap"]:
         return None
-    x0 = inverse_temperature(reference_temperature_C)
     slopes = [j for j, n in enumerate(names) if kinds.get(n) == "arrhenius"]
-    xs = [inverse_temperature(t) - x0 for t in temperatures_C]
     fitg = gls_stacked(st["theta"], _weights(st["sigma"], st["informative"]), xs, len(names), slopes)
     K = fitg["K"]
     V = K @ st["interlayer"] @ K.T
@@ -433,28 +519,33 @@ def _slope_correlation(fitg: dict, S: Sequence[int], j: int, k: int) -> float:
 
 def _partners(fitg: dict, S: Sequence[int], j: int, collinear: float | None, z: dict,
               names: Sequence[str]) -> list[int]:
-    """The free slopes k != j, not significant alone (|z_k| <= 1.96), that form a pair of
+    """The free slopes k != j, significant alone or not, that form a pair of
     :data:`JOINT_PAIRS` with j and whose correlation with slope j is at least ``collinear`` in
     magnitude (none when ``collinear`` is None)."""
     if collinear is None:
         return []
-    return [k for k in S if k != j and z.get(k, math.inf) <= Z_CRITICAL
+    return [k for k in S if k != j
             and frozenset((names[j], names[k])) in JOINT_PAIRS
             and abs(_slope_correlation(fitg, S, j, k)) >= collinear]
 
 
 def _held_by_partner(fitg: dict, S: Sequence[int], j: int, collinear: float | None, z: dict,
                      names: Sequence[str], record: dict) -> bool:
-    """True when slope j and a slope it is strongly correlated with are each not significant
-    alone but are jointly (the joint rule of the module docstring).
+    """True when slope j, not significant alone, and a slope it is strongly correlated with
+    are jointly significant (the joint rule of the module docstring).
 
-    Partners: the other slopes still free with |rho(beta_j, beta_k)| >= ``collinear`` and
-    |z_k| <= 1.96 (a partner significant alone already carries the temperature dependence
-    on its own, and j is tested against it by its own z). Jointly significant: the Wald
+    Partners: the other slopes still free with |rho(beta_j, beta_k)| >= ``collinear``, also
+    one that is significant alone: with |rho| >= 0.8, making j constant moves the partner's
+    slope by rho z_j of its standard errors and shrinks them by sqrt(1 - rho^2) -- the
+    partner then carries j's share with an interval that excludes the truth (measured on the
+    shipped sample campaign: a's slope alone z = -13.8, E 101 +- 14 kJ/mol against the true
+    50, after k_min, z = 1.94, was made constant). Jointly significant: the Wald
     chi2 = b^T C^-1 b of the two slopes above its 5 % point with 2 dof (5.99). The data then
     say that one of the two depends on temperature but not which (k_min and a through
     Eq. 10, k_max = k_min + a V^m, of Pierik et al. 2024), and making either constant would
     hand its share to the other with an interval that no longer holds the truth.
+    A partner that is significant alone holds j only when j's removal would move it by more
+    than :data:`SHIFT_LIMIT` of its standard errors (|rho z_j|; module docstring).
     ``collinear`` None: never held. The partner found is recorded in ``record``.
     """
     S = list(S)
@@ -466,9 +557,11 @@ def _held_by_partner(fitg: dict, S: Sequence[int], j: int, collinear: float | No
             chi2 = float(b @ np.linalg.solve(cov[np.ix_(idx, idx)], b))
         except np.linalg.LinAlgError:
             continue
-        if chi2 > CHI2_2DOF_5PCT:
+        shift = abs(_slope_correlation(fitg, S, j, other)) * abs(fitg["beta"][j] / fitg["beta_se"][j])
+        if chi2 > CHI2_2DOF_5PCT and (z.get(other, math.inf) <= Z_CRITICAL or shift > SHIFT_LIMIT):
             record["held_with"] = {"parameter": names[other], "slope_correlation": _slope_correlation(fitg, S, j, other),
-                                   "joint_chi2": chi2, "joint_p_value": float(_stats.chi2.sf(chi2, 2))}
+                                   "joint_chi2": chi2, "joint_p_value": float(_stats.chi2.sf(chi2, 2)),
+                                   "partner_shift_se": shift}
             return True
     return False
 
@@ -480,13 +573,14 @@ def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Seque
     ``total`` False leaves the interlayer part out of the conditions' covariance; ``collinear``
     (a correlation, or None) keeps a slope that is significant jointly with a strongly
     correlated one (:func:`_held_by_partner`)."""
-    st = stacked_covariance(results, names, total)
+    x0 = inverse_temperature(reference_temperature_C)
+    xs = [inverse_temperature(t) - x0 for t in temperatures_C]
+    st = stacked_covariance(results, names, total, xs=xs)
     p = len(names)
     theta_t, sigma_t, v_pivot = pivot_stacked(st, names)
     W_t = _weights(sigma_t, st["informative"])
-    x0 = inverse_temperature(reference_temperature_C)
-    xs = [inverse_temperature(t) - x0 for t in temperatures_C]
     n_temps = len({round(t, 6) for t in temperatures_C})
+    alternative = gls_stacked(theta_t, W_t, xs, p, list(range(p))) if n_temps >= 2 else None
     free_kind = [j for j, n in enumerate(names) if n not in forced]
     S = [j for j, n in enumerate(names) if forced.get(n, "arrhenius") == "arrhenius"] if n_temps >= 2 else []
     steps: dict[int, dict] = {}
@@ -526,8 +620,18 @@ def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Seque
         ev = {"criterion": CRITERION, "chosen_by": "campaign file" if n in forced else "evidence",
               "n_conditions": len(results), "birge_ratio_final": fitg["birge_ratio"],
               "dof_final": fitg["dof"],
-              "covariance": ("statistical + interlayer bootstrap per condition" if st["bootstrap"] else
-                             "statistical")}
+              "covariance": ("statistical + interlayer bootstrap (a share tau2 each condition's own, the rest "
+                             "common to all conditions)" if st["bootstrap"] else "statistical"),
+              "between_conditions": st["between_conditions"] if st["bootstrap"] else None}
+        if alternative is not None and alternative["beta_se"][j] > 0:
+            b, se = float(alternative["beta"][j]), float(alternative["beta_se"][j])
+            ev["arrhenius_alternative"] = {
+                "activation_energy_J_mol": -R_GAS * b,
+                "activation_energy_ci95": [-R_GAS * (b + Z_CRITICAL * se), -R_GAS * (b - Z_CRITICAL * se)],
+                "slope_z": b / se,
+                "model": "every parameter Arrhenius (GLS of the conditions' values; a as a_p at the pivot "
+                         "velocity when m is free): the activation energy this parameter would have, whatever "
+                         "kind was chosen"}
         if n == "a" and v_pivot is not None:
             ev["tested_as"] = f"a_p = a V_p^m at the pivot velocity V_p = {v_pivot:.4g} mm/s"
             ev["pivot_velocity_mm_s"] = v_pivot
