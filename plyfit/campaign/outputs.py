@@ -5,6 +5,7 @@
 ``DIR/card.campaign.yaml``   the base card at the reference temperature with a
                              ``temperature_laws:`` block (:mod:`plyfit.io.temperature_laws`)
 ``DIR/laws.csv``             one row per law: kind, value at T_ref with 95 % interval, E with its
+                             interval, and E if Arrhenius (every parameter Arrhenius) with its interval
 ``DIR/conditions.csv``       one row per condition and parameter: per-condition fit and joint law
 ``DIR/curves.csv``           measured, joint model and held-out prediction on the fit grids
 ``DIR/laws.png``, ``joint.png``, ``held_out.png``   the figures (:mod:`plyfit.campaign.plots`)
@@ -213,13 +214,17 @@ def laws_csv(doc: dict) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["parameter", "kind", "reference_temperature_C", "value", "ci95_low", "ci95_high",
-                "activation_energy_J_mol", "E_ci95_low", "E_ci95_high", "chosen_by", "unit"])
+                "activation_energy_J_mol", "E_ci95_low", "E_ci95_high", "chosen_by", "unit",
+                "E_if_arrhenius_J_mol", "E_if_arrhenius_ci95_low", "E_if_arrhenius_ci95_high"])
     for n, row in doc["laws"].items():
         ci = row.get("ci95") or [None, None]
         eci = row.get("activation_energy_ci95") or [None, None]
+        alt = row["evidence"].get("arrhenius_alternative") or {}
+        aci = alt.get("activation_energy_ci95") or [None, None]
         w.writerow([n, row["kind"], _g(row["reference_temperature_C"]), _g(row["value"]), _g(ci[0]), _g(ci[1]),
                     _g(row.get("activation_energy_J_mol")), _g(eci[0]), _g(eci[1]),
-                    row["evidence"]["chosen_by"], row["unit"]])
+                    row["evidence"]["chosen_by"], row["unit"],
+                    _g(alt.get("activation_energy_J_mol")), _g(aci[0]), _g(aci[1])])
     return buf.getvalue()
 
 

@@ -18,14 +18,15 @@ Stages (each a function below):
 3. :func:`choose_laws` -- per parameter constant or Arrhenius from the per-condition values
    and intervals (:mod:`plyfit.campaign.laws` states the criterion); kinds given in the
    campaign file are forced. tau_c2/tau_y get a law only when asked. The evidence uses the
-   conditions' *total* covariance (statistical + interlayer bootstrap, jointly over the
-   conditions refitted on the same h(x) realisations:
-   :func:`plyfit.campaign.laws.stacked_covariance`).
+   conditions' *total* covariance (statistical + interlayer bootstrap over the same h(x)
+   realisations at every condition, a share of it each condition's own estimated from
+   their scatter: :func:`plyfit.campaign.laws.stacked_covariance`).
 4. :func:`joint_optimum` and :func:`fit_joint` (one job for the joint fit, one per held-out
    condition, all independent) -- the joint fit of all conditions with the law parameters as unknowns
    (:class:`~plyfit.campaign.joint.JointPredictor`), its intervals from the same uncertainty
    machinery; and for every condition the joint fit without it, which predicts its curves.
-   All joint fits start from the laws of stage 3. The joint fit's intervals are its profile
+   The joint fit starts from the laws of stage 3; each held-out fit has the same kinds,
+   started from values of the other conditions alone (:func:`held_out_laws`). The joint fit's intervals are its profile
    intervals widened, side by side in x, by the h(x) part of the conditions propagated to
    the law unknowns (:func:`total_joint_intervals`). The joint fit is one job up to its
    optimum (:func:`joint_optimum`) and then one job per profiled unknown
@@ -155,7 +156,7 @@ def fit_joint(job: JointJob) -> dict:
     res = fit(pred, active, seed=s["seed"], n_starts=s.get("joint_starts", 0), robust=s["robust"],
               weights=s["weights"], uncertainty=False, profiles=False, leave_one_rate_out=False)
     res.problem = None
-    out = {"result": res, "held_out": k}
+    out = {"result": res, "held_out": k, "kinds": {n: law.kind for n, law in job.laws.items()}}
     p = pred.predict_many([res.values], held)[0]
     out["predicted_kPa"] = None if p is None else [np.asarray(p[i]) for i in held]
     meas = [pred.grids[i].measured_median_kPa if s["robust"] else pred.grids[i].measured_kPa for i in held]
@@ -312,7 +313,8 @@ def _joint_stage(pool, out: CampaignResult, tick, log: Log) -> None:
                     [conds[i].temperature_C for i in series], out.laws, s["free"], out.reference_temperature_C, s)
     tasks = [Task(("joint",), joint_optimum, (base,))]
     if len(series) >= MIN_HELD_OUT:
-        tasks += [Task(("held", k), fit_joint, (JointJob(**{**vars(base), "held_out": k}),))
+        tasks += [Task(("held", k), fit_joint, (JointJob(**{**vars(base), "held_out": k,
+                                                            "laws": held_out_laws(out, k)}),))
                   for k in range(len(series))]
     else:
         out.warnings.append(f"held-out predictions need at least {MIN_HELD_OUT} temperatures; skipped")
@@ -347,6 +349,21 @@ def _joint_stage(pool, out: CampaignResult, tick, log: Log) -> None:
     total_joint_intervals(out)
     out.warnings += [f"joint fit: {w}" for w in jr.warnings]
     out.held_out = held_out_rows(out, [got[("held", k)] for k in range(len(tasks) - 1)])
+
+
+def held_out_laws(out: CampaignResult, k: int) -> dict[str, TemperatureLaw]:
+    """The start laws of the joint fit without condition ``k`` of the series: the campaign's
+    kinds (the description under test), their values from the other conditions' fits alone
+    (:func:`choose_laws` with every kind forced), so that condition k does not even enter the
+    start. Choosing the kinds again from two temperatures instead was tried on the benchmark's
+    campaigns: with two temperatures nothing can be judged, k_min and a came out constant, and
+    370 C was predicted 3-4x worse than its own fit (1.3-1.5x with the campaign's kinds)."""
+    keep = [i for j, i in enumerate(out.series) if j != k]
+    kinds = {n: law.kind for n, law in out.laws.items()}
+    laws, _ = choose_laws([out.condition_results[i] for i in keep],
+                          [out.campaign.conditions[i].temperature_C for i in keep],
+                          out.settings["free"], kinds, out.reference_temperature_C)
+    return laws
 
 
 def total_joint_intervals(out: CampaignResult) -> None:
@@ -452,6 +469,7 @@ def held_out_rows(out: CampaignResult, jres: Sequence[dict]) -> list[dict]:
                      "parameters": {k_: float(v) for k_, v in r["result"].values.items()},
                      "condition_parameters": r.get("condition_values"),
                      "converged": bool(r["result"].converged),
+                     "kinds": r.get("kinds"),
                      "predicted_kPa": r.get("predicted_kPa")})
     return rows
 

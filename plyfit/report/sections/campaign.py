@@ -72,18 +72,29 @@ def _laws(d: dict) -> list:
                       f"[{_e_kj((law.get('activation_energy_ci95') or [None, None])[0])}, "
                       f"{_e_kj((law.get('activation_energy_ci95') or [None, None])[1])}]")
                      if law.get("kind") == "arrhenius" else "—",
-                     str(ev.get("chosen_by") or "—"), "—" if z is None else f"{z:.3g}"])
+                     str(ev.get("chosen_by") or "—"), "—" if z is None else f"{z:.3g}", _alternative(ev)])
     if not rows:
         return [note("No temperature laws (fewer than two temperatures at one pressure).")]
     crit = next((law.get("evidence", {}).get("criterion") for law in d["laws"].values()
                  if law.get("evidence", {}).get("criterion")), None)
     out = [Heading("Laws over temperature"),
-           table(["Parameter", "Law", "Value at T_ref [95 %]", "E [kJ/mol] [95 %]", "Chosen by", "Slope z"], rows,
+           table(["Parameter", "Law", "Value at T_ref [95 %]", "E [kJ/mol] [95 %]", "Chosen by", "Slope z",
+                  "E if Arrhenius [kJ/mol] [95 %]"], rows,
                  caption="Values and intervals from the joint fit of all conditions; the slope z is the test that "
-                         "chose the kind (from the per-condition fits).")]
+                         "chose the kind (from the per-condition fits). The last column is the activation energy "
+                         "each parameter has when every parameter is Arrhenius, whatever kind was chosen: an "
+                         "interval that holds 0 says the conditions cannot tell a law from a constant.")]
     if crit:
         out.append(para(b("Criterion: "), crit))
     return out
+
+
+def _alternative(ev: dict) -> str:
+    alt = ev.get("arrhenius_alternative") or {}
+    if alt.get("activation_energy_J_mol") is None:
+        return "—"
+    lo, hi = alt.get("activation_energy_ci95") or [None, None]
+    return f"{_e_kj(alt['activation_energy_J_mol'])} [{_e_kj(lo)}, {_e_kj(hi)}]"
 
 
 def _joint_and_held_out(d: dict) -> list:
