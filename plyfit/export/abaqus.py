@@ -14,10 +14,17 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..physics.law import KELVIN, R_GAS_J_MOL_K
-from .common import ExportModel, comment_block, f_double, header_lines, template
+from .common import (ExportModel, comment_block, f_double, header_lines, taylor_rule_lines,
+                     taylor_thresholds, template)
 
 FILE = "vfriction_plyfit.f"
 FRAME_STATES = 3
+
+
+# which orders the kernel takes where (below the rule's derivation in the generated source)
+_TAYLOR_USE = """This routine, per segment: the kinetic step of order 2, 3 or 4 where
+x <= x_2, x_3, x_4 (xtay2, xtay3, xtay4), Sylvester's formula above x_4;
+the relaxation exp(-dt/lambda) of order 4 where dt/lambda <= x_4, else exp."""
 
 
 def n_states(model: ExportModel) -> int:
@@ -83,7 +90,9 @@ def render(model: ExportModel) -> str:
         ETA0=f_double(c.eta0_Pa_s), TAU_STAR=f_double(c.tau_star_Pa), ONE_MINUS_N=f_double(1.0 - c.n),
         TAU_C2=f_double(c.tau_c2_Pa), TAU_Y=f_double(c.tau_y_Pa), GDOT_C=f_double(c.gdot_c_per_s),
         IMMEDIATE="1" if c.slip_onset == "immediate" else "0",
-        DATA=_data("vinvh", [1.0 / h for h in c.h_m]) + "\n" + _data("wgt", c.weight))
+        DATA=_data("vinvh", [1.0 / h for h in c.h_m]) + "\n" + _data("wgt", c.weight),
+        TAYLOR_RULE=comment_block(taylor_rule_lines(_TAYLOR_USE), "c     "),
+        **{f"TAYLOR_X{k}": f_double(x) for k, x in taylor_thresholds().items()})
     return template("vfriction_plyfit.f.tmpl").substitute(values)
 
 

@@ -16,9 +16,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import ExportModel, c_double, comment_block, header_lines, template
+from .common import ExportModel, c_double, comment_block, header_lines, taylor_rule_lines, taylor_thresholds, template
 
 FILES = ("plyfit_law.h", "plyfit_law.c")
+
+# which orders the kernel takes where (below the rule's derivation in the generated source)
+_TAYLOR_USE = """This kernel: the kinetic step of order 3 where every lane of a vector has x <= x_3
+(TAYLOR_X3), order 4 where x <= x_4 (TAYLOR_X4), Sylvester's formula in the lanes above x_4;
+the relaxation exp(-dt/lambda) of order 4 where every lane has dt/lambda <= x_4, else exp."""
 
 _T_PROTOTYPES = """double plyfit_law_step_T(double *state, double dt_s, double slip_mm, double T_C);
        /* as plyfit_law_step at contact temperature T_C [C] (Arrhenius shift of eta0) */
@@ -79,7 +84,9 @@ def render(model: ExportModel) -> dict[str, str]:
         ETA0=c_double(c.eta0_Pa_s), TAU_STAR=c_double(c.tau_star_Pa), ONE_MINUS_N=c_double(1.0 - c.n),
         TAU_C2=c_double(c.tau_c2_Pa), TAU_Y=c_double(c.tau_y_Pa), GDOT_C=c_double(c.gdot_c_per_s),
         IMMEDIATE="1" if c.slip_onset == "immediate" else "0",
-        T_CONSTANTS=t_consts, T_FUNCTIONS=_T_FUNCTIONS if has_t else "")
+        T_CONSTANTS=t_consts, T_FUNCTIONS=_T_FUNCTIONS if has_t else "",
+        TAYLOR_RULE=comment_block(taylor_rule_lines(_TAYLOR_USE), " * "),
+        TAYLOR_X3=c_double(taylor_thresholds()[3]), TAYLOR_X4=c_double(taylor_thresholds()[4]))
     return {"plyfit_law.h": template("plyfit_law.h.tmpl").substitute(values),
             "plyfit_law.c": template("plyfit_law.c.tmpl").substitute(values)}
 

@@ -1,6 +1,7 @@
 """What every export target shares: the law's constants, the header text, number formatting."""
 from __future__ import annotations
 
+import math
 import unicodedata
 from dataclasses import dataclass
 from importlib import resources
@@ -9,7 +10,7 @@ from string import Template
 
 from .. import __version__
 from ..io.inputs import file_sha256
-from ..physics.law import LawConstants, constants_from_card
+from ..physics.law import TAYLOR_BOUNDS, TAYLOR_REMAINDER, LawConstants, constants_from_card
 from .reduce import Reduction
 
 FORMATS = ("c", "abaqus", "table", "python")
@@ -36,6 +37,32 @@ class ExportModel:
     @property
     def state_size(self) -> int:
         return self.constants.state_size
+
+
+def taylor_thresholds() -> dict[int, float]:
+    """Order K -> x_K of the one Taylor rule (:func:`plyfit.physics.law.taylor_threshold`).
+
+    The C and Fortran generators write these numbers into their kernels, so every target takes
+    exp(A t) v and exp(-dt/lambda) as a Taylor polynomial under the same rule as the numpy law.
+    """
+    return dict(TAYLOR_BOUNDS)
+
+
+def taylor_rule_lines(used: str) -> list[str]:
+    """The comment stating the rule and its derivation above the thresholds in a kernel's
+    source; ``used`` says which orders that kernel takes where."""
+    x = taylor_thresholds()
+    exponent = round(math.log2(TAYLOR_REMAINDER))
+    return [
+        "Where exp is a Taylor polynomial (the rule of plyfit.physics.law.taylor_threshold, the",
+        "same for the numpy law and every exported kernel). exp(B) v, B = A t of the kinetic step",
+        "(A = [[-k_d, k_e], [k_d, -k_sum]], v = (Z^a, Z^d)) or B = -dt/lambda of the relaxation:",
+        "the polynomial of order K leaves sum_{j>K} B^j/j!, and with x = ||B||_inf",
+        "((k_sum + k_d) t; |B| for a scalar) and ||v||_inf <= 1 every component is within",
+        f"x^(K+1)/(K+1)! e^x of exp(B) v. x_K solves x^(K+1)/(K+1)! e^x = 2^{exponent} (1/8 of the",
+        "half-ulp rounding of a state of order 1: the polynomial is the exact step to rounding),",
+        "rounded down to 3 digits: " + ", ".join(f"x_{k} = {v:.2e}" for k, v in x.items()) + ".",
+    ] + used.splitlines()
 
 
 def template(name: str) -> Template:

@@ -449,11 +449,49 @@ def _advance_chunk(law: Law, work: dict, s: np.ndarray, dt, dx, dy, a_t):
     dtp[...] = dt
 
 
-# Remainder of the Taylor polynomial of order K of exp(A t) below 2^-57 (||Z|| <= 1) while
-# ||A t||_inf = (k_sum + k_d) t <= x_K, with x^(K+1)/(K+1)! e^x <= 2^-57: the polynomial is
-# then the exact step to rounding. Explicit increments (dt ~ 1e-6 s) take it almost always.
-TAYLOR_BOUNDS = tuple((k, 0.99 * (math.factorial(k + 1) * 2.0 ** -57) ** (1.0 / (k + 1)))
-                      for k in (2, 3, 4))
+# When exp is a Taylor polynomial: ONE rule for every kernel (this numpy law, the exported
+# Python module, which is this file, and the C and Fortran kernels, whose generators in
+# plyfit/export write these numbers into the source). See :func:`taylor_threshold`.
+TAYLOR_REMAINDER = 2.0 ** -56
+TAYLOR_ORDERS = (2, 3, 4)
+
+
+def taylor_threshold(order: int, remainder: float = TAYLOR_REMAINDER) -> float:
+    """The largest argument x_K up to which exp's Taylor polynomial of ``order`` K is exp to ``remainder``.
+
+    The rule, for exp(B) v with B = A t (the kinetic step of Eqs. 6-7, v = (Z^a, Z^d)) or a
+    scalar B (the relaxation factor exp(-dt/lambda) of Eq. 4): the polynomial
+    T_K(B) = sum_{j<=K} B^j/j! leaves R_K = sum_{j>K} B^j/j!, and in any sub-multiplicative
+    norm, with x = ||B||,
+
+        ||R_K|| <= sum_{j>K} x^j/j! = x^(K+1) sum_{i>=0} x^i/(K+1+i)! <= x^(K+1)/(K+1)! e^x.
+
+    With the max-norm (||A t||_inf = (k_sum + k_d) t for A = [[-k_d, k_e], [k_d, -k_sum]]; |B|
+    for a scalar) and ||v||_inf <= 1 (0 <= Z^a, Z^d <= 1; the relaxation factor multiplies
+    a difference of stresses whose scale it keeps), every component of T_K(B) v is within
+    ``remainder`` of exp(B) v where x^(K+1)/(K+1)! e^x <= ``remainder``. x_K is the root of
+    that equation (Newton on (K+1) ln x + x = ln((K+1)! remainder), increasing in x), rounded
+    down to three significant digits so that the literal in the generated C and Fortran reads
+    as the number here. The default remainder 2^-56 is 1/8 of the half-ulp (2^-53) to which a
+    state of order 1 is rounded anyway: the polynomial gives the exact step to rounding.
+    Thresholds (2^-56): x_2 = 4.36e-6, x_3 = 1.35e-4, x_4 = 1.10e-3. A kernel takes order K
+    where x <= x_K and the closed form (Sylvester's formula; exp) above its last order.
+    """
+    k1 = int(order) + 1
+    target = math.log(math.factorial(k1) * remainder)
+    x = math.exp(target / k1)                          # the root without the e^x factor
+    for _ in range(8):                                 # Newton: converged to rounding in ~3
+        x -= (k1 * math.log(x) + x - target) / (k1 / x + 1.0)
+    exponent = math.floor(math.log10(x)) - 2
+    return float(f"{math.floor(x / 10.0 ** exponent)}e{exponent}")
+
+
+TAYLOR_BOUNDS = tuple((k, taylor_threshold(k)) for k in TAYLOR_ORDERS)
+
+
+def taylor_order(x: float):
+    """The lowest order K of :data:`TAYLOR_ORDERS` with x <= x_K (:func:`taylor_threshold`), None above."""
+    return next((k for k, bound in TAYLOR_BOUNDS if x <= bound), None)
 
 
 def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk, hr):
@@ -466,8 +504,9 @@ def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk
     Eq. (7) frozen there (k_d + k_e = k_min + k_max, k_c = k_d; ``dk`` = k_max - k_min from
     Eq. 10); Eq. (6) solved over the kinetic time t = dt + credit of the segments whose
     kinetics run (0 for the others: the step is the identity). The chunk's largest ||A t||
-    picks the way, the same numbers to rounding: the Taylor polynomial
-    (:func:`_kinetic_taylor`) for small arguments, else Sylvester's formula
+    picks the way by the rule of :func:`taylor_threshold`, the same numbers to rounding: the
+    Taylor polynomial of the lowest order that covers it (:func:`_kinetic_taylor`), above
+    x_4 Sylvester's formula
     (:func:`_kinetic_exact`). Rows of segments that all have not started are skipped.
     """
     n = c.n_segments
@@ -493,7 +532,7 @@ def _kinetics(c: LawConstants, s: np.ndarray, b: list, mask2: np.ndarray, dt, dk
         rows = slice(r0, r1)
         part = b if r1 - r0 == n else [w[rows] for w in b]
         x_max = (3.0 * c.k_min_per_s + 2.0 * float(dk.max())) * ((dt if isinstance(dt, float) else float(dt.max())) + credit)
-        order = next((k for k, x in TAYLOR_BOUNDS if x_max <= x), None)
+        order = taylor_order(x_max)        # x_max >= ||A t||_inf = (k_sum + k_d) t of every point
         args = (c, ya[rows], zd[rows], yp[rows], on[rows], part, None if mask is None else mask[rows],
                 dt, dk, hr)
         if order is None:
@@ -572,7 +611,7 @@ def _kinetic_taylor(c, ya, zd, yp, on, b, pending, dt, dk, hr, *, order, scalar_
     yp[...] = ya
     ya -= b4; np.clip(ya, 0.0, 1.0, out=ya)                      # 1 - Z^a'
     # Z^d' <= 1 - Z^a'; Z^d' >= 0 holds without a pass: Z^d' >= Z^d (1 - p' s + q - 1) with
-    # p' s - (q - 1) < 2^-10, so Z^d + (Z^d' - Z^d) cannot round below 0 from Z^d >= 0
+    # p' s - (q - 1) < 2 x_4 < 1, so Z^d + (Z^d' - Z^d) cannot round below 0 from Z^d >= 0
     zd += b7; np.minimum(zd, ya, out=zd)
     b2 += ya; b2 -= zd                                           # 2 Z^s at the midpoint
 
