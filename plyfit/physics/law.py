@@ -20,7 +20,8 @@ same 2nd-order scheme on the host's grid, stable for any dt (1e-7 s to 0.1 s and
 Speed (``python benchmarks/bench_export.py``): the points go through in cache-sized chunks
 with preallocated work arrays; a chunk whose kinetic arguments are all small (explicit
 increments) takes the Taylor polynomial of the kinetic step instead of its closed form (the
-same numbers to rounding), rows of segments that have not started skip their kinetics, and
+same numbers to rounding; the order by the one rule of :func:`taylor_threshold`, which the C
+and Fortran kernels read too), rows of segments that have not started skip their kinetics, and
 no BLAS call is made (OpenBLAS threads spin after a call and take the second core). The
 result does not depend on the chunking beyond rounding.
 
