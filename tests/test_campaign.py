@@ -310,7 +310,7 @@ def test_coverage_subset_recovers_the_laws(tmp_path):
     scatter). Every condition ran its interlayer bootstrap; k_min (80 kJ/mol, the clearest law)
     is found Arrhenius; each joint interval of an activation energy holds its statistical part
     (the h(x) part only widens it); the interpolated temperature is predicted within 1.5x of its
-    own fit's RMSE."""
+    own fit's RMSE; the all-Arrhenius interval of every parameter holds its truth."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import independent_data
     try:
@@ -327,6 +327,9 @@ def test_coverage_subset_recovers_the_laws(tmp_path):
             assert ci[0] <= st[0] + 1e-6 and st[1] - 1e-6 <= ci[1], (n, ci, st)
     mid = [h for h in r["held_out"] if h["temperature_C"] == 385.0][0]
     assert mid["ratio_to_own_fit"] <= 1.5, r["held_out"]
+    # every parameter's all-Arrhenius interval holds its true activation energy (0 for G, m)
+    assert set(r["alternative"]) == {"G_Pa", "k_min_per_s", "a", "m"}
+    assert all(a["inside"] for a in r["alternative"].values()), r["alternative"]
 
 
 def _init_offset(x):
@@ -372,3 +375,29 @@ def test_diagnose_scheduler_option_fails_fast(tmp_path, monkeypatch):
     rc, so, se = run(["diagnose", ROOT / "configs" / "c_peek.yaml", rec, "--out", tmp_path / "d",
                       "--scheduler", "tcp://127.0.0.1:9"])
     assert rc == 2 and "cannot reach the dask scheduler" in se and not (tmp_path / "d").exists()
+
+
+@pytest.mark.slow
+def test_shipped_sample_campaign_recovers_its_stated_laws(tmp_path):
+    """The README's example on sample_data/c_peek_campaign (synthetic, made by
+    scripts/make_campaign_data.py with the laws in mcd.TRUTH): the chosen kinds are the true
+    ones, every true value at T_ref and every true activation energy lies inside its joint 95 %
+    interval, and every parameter's all-Arrhenius interval holds its true activation energy
+    (0 for a constant)."""
+    out = tmp_path / "camp"
+    rc, so, se = run(["campaign", ROOT / "sample_data" / "c_peek_campaign" / "campaign.yaml", "--out", out,
+                      "--workers", "2", "-q"])
+    assert rc == 0, se
+    laws = json.loads((out / "campaign.json").read_text())["laws"]
+    for n, truth in mcd.TRUTH.items():
+        law = laws[n]
+        assert law["kind"] == truth.kind, (n, law["kind"], law["evidence"])
+        lo, hi = law["ci95"]
+        t_ref = law["reference_temperature_C"]
+        assert lo <= truth.at(t_ref) <= hi, (n, truth.at(t_ref), law["ci95"])
+        e_true = truth.activation_energy_J_mol if truth.kind == "arrhenius" else 0.0
+        if truth.kind == "arrhenius":
+            elo, ehi = law["activation_energy_ci95"]
+            assert elo <= e_true <= ehi, (n, e_true, law["activation_energy_ci95"])
+        alo, ahi = law["evidence"]["arrhenius_alternative"]["activation_energy_ci95"]
+        assert alo <= e_true <= ahi, (n, e_true, (alo, ahi))
