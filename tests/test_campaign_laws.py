@@ -214,18 +214,25 @@ def test_collinear_pair_not_jointly_significant_is_made_constant():
     assert all(off[n].kind == "constant" for n in NAMES)
 
 
-def test_slope_hardly_moving_a_significant_partner_is_made_constant():
-    """k_min significant alone (|z| ~3), a at |z| ~0.5 with rho -0.9: the pair is jointly
-    significant through k_min, but making a constant moves k_min's slope by |rho z_a| ~0.45 of
-    its standard errors (< 1): a is made constant, k_min stays Arrhenius with its slope."""
+def _pair_case(z_kmin: float, z_a: float, rho: float):
+    """Exact 'fits' at 370/385/400 C whose k_min and a slopes are z_kmin and z_a of their own
+    standard errors (beta_j = z_j se_j / sqrt(S_xx)), correlated rho; G and m without slopes.
+    Returns temps, slopes, results and the hand-computed slope z's and joint chi2."""
     temps = (370.0, 385.0, 400.0)
     se = [0.02, 0.30, 0.30, 0.04]
     x = np.array([1 / (t + 273.15) - 1 / 658.15 for t in temps])
     sxx = np.sum((x - x.mean()) ** 2)
-    # z of a in the pair's GLS, -0.5, from beta_a = -0.5 se_a/sqrt(sxx); k_min then at ~-3
-    slopes = [0.0, -3.0 * se[1] / math.sqrt(sxx), -0.5 * se[2] / math.sqrt(sxx), 0.0]
-    res, cov = _exact_results(temps, slopes, se, -0.9)
+    slopes = [0.0, z_kmin * se[1] / math.sqrt(sxx), z_a * se[2] / math.sqrt(sxx), 0.0]
+    res, cov = _exact_results(temps, slopes, se, rho)
     z, chi2 = _hand_slope_tests(temps, slopes, cov)
+    return temps, slopes, res, z, chi2
+
+
+def test_slope_hardly_moving_a_significant_partner_is_made_constant():
+    """k_min significant alone (|z| ~3), a at |z| ~0.5 with rho -0.9: the pair is jointly
+    significant through k_min, but making a constant moves k_min's slope by |rho z_a| ~0.45 of
+    its standard errors (< 1): a is made constant, k_min stays Arrhenius with its slope."""
+    temps, slopes, res, z, chi2 = _pair_case(-3.0, -0.5, -0.9)
     assert abs(z[1]) > 1.96 > abs(z[2]) and 0.9 * abs(z[2]) < 1.0 and chi2 > 5.99, (z, chi2)
     laws, ev = select_laws(res, temps, NAMES, {}, 385.0)
     assert [laws[n].kind for n in NAMES] == ["constant", "arrhenius", "constant", "constant"], ev
@@ -286,13 +293,7 @@ def test_collinear_slope_is_held_beside_a_partner_significant_alone():
     correlated rho -0.95: making k_min constant would hand its share to a (its slope would
     move by rho z_kmin of its standard errors), so both stay Arrhenius with the true
     activation energies (exact data); G without a slope is made constant."""
-    temps = (370.0, 385.0, 400.0)
-    se = [0.02, 0.30, 0.30, 0.04]
-    x = np.array([1 / (t + 273.15) - 1 / 658.15 for t in temps])
-    sxx = np.sum((x - x.mean()) ** 2)
-    slopes = [0.0, -1.2 * se[1] / math.sqrt(sxx), -2.6 * se[2] / math.sqrt(sxx), 0.0]
-    res, cov = _exact_results(temps, slopes, se, -0.95)
-    z, chi2 = _hand_slope_tests(temps, slopes, cov)
+    temps, slopes, res, z, chi2 = _pair_case(-1.2, -2.6, -0.95)
     assert abs(z[1]) < 1.96 < abs(z[2]) and chi2 > 5.99, (z, chi2)       # the premise, by hand
     laws, ev = select_laws(res, temps, NAMES, {}, 385.0)
     assert [laws[n].kind for n in NAMES] == ["constant", "arrhenius", "arrhenius", "constant"], ev
