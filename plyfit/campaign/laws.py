@@ -36,9 +36,10 @@ the power of the slopes, and the data decide it (a random-effects model)::
   standard errors by the Birge ratio.
 
 Measured on 22 campaigns of the independent generator (benchmarks/bench_campaign.py, the
-per-condition fits replayed): the conditions scatter *less* than their statistical parts
-alone say (chi2 0.0-0.9 on 1-3 dof, Birge ratios 0.03-0.9), tau2 = 0 in every one, and the
-all-Arrhenius slopes' 95 % intervals held the true activation energy 92 times out of 92 --
+per-condition fits replayed) and the shipped sample campaign: the conditions scatter *less*
+than their statistical parts alone say (chi2 0.0-0.9 on 1-4 dof, Birge ratios 0.03-0.9),
+tau2 = 0 in every one, and the all-Arrhenius slopes' 95 % intervals held the true activation
+energy (0 for a constant parameter) 92 times out of 92 -- conservative, but
 while the fully independent model (what ``plyfit campaign`` used before) widened G's slope
 interval 3-5x (+-64 against +-13 to +-21 kJ/mol) and G's fall of -40 kJ/mol was never seen.
 Their effect on the joint fit's unknowns is :func:`propagated_interlayer_covariance`.
