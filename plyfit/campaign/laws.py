@@ -27,8 +27,8 @@ the power of the slopes, and the data decide it (a random-effects model)::
   temperature's specimens had their own h(x), so a part of the h(x) error can be each
   specimen set's own. Both have the same diagonal blocks S_c (each condition's interlayer
   variance, that of its ``ci95_total``); they differ in the correlation between conditions;
-* ``tau2`` in [0, 1], the share of the h(x) error that is each condition's own, is estimated from the scatter of
-  the conditions about the largest model (every parameter Arrhenius) by the Paule-Mandel
+* ``tau2`` in [0, 1], the share of the h(x) error that is each condition's own, is
+  estimated from the scatter of the conditions about the largest model (every parameter Arrhenius) by the Paule-Mandel
   rule (chi2(tau2) = dof: the estimator of between-study variance in meta-analysis): 0 when
   the conditions scatter no more than their statistical and common parts say, 1 (the fully
   independent model) when they scatter as much as that or more, and 1 without degrees of
@@ -39,9 +39,9 @@ Measured on 22 campaigns of the independent generator (benchmarks/bench_campaign
 per-condition fits replayed) and the shipped sample campaign: the conditions scatter *less*
 than their statistical parts alone say (chi2 0.0-0.9 on 1-4 dof, Birge ratios 0.03-0.9),
 tau2 = 0 in every one, and the all-Arrhenius slopes' 95 % intervals held the true activation
-energy (0 for a constant parameter) 92 times out of 92 -- conservative, but
-while the fully independent model (what ``plyfit campaign`` used before) widened G's slope
-interval 3-5x (+-64 against +-13 to +-21 kJ/mol) and G's fall of -40 kJ/mol was never seen.
+energy (0 for a constant parameter) 92 times out of 92 (conservative intervals). The fully
+independent model (what ``plyfit campaign`` used before) widened G's slope interval 3-5x
+(+-64 against +-13 to +-21 kJ/mol), and G's fall of -40 kJ/mol was never seen.
 Their effect on the joint fit's unknowns is :func:`propagated_interlayer_covariance`.
 
 a and m trade off through Eq. (10), k_max = k_min + a V^m: within one condition only the
@@ -78,12 +78,15 @@ test). Before this rule the pair was held only at |rho| >= 0.8 and with both slo
 1.96: on the 23 replayed benchmark campaigns (benchmarks/bench_campaign.py) that chose all
 four kinds right in 11, this rule in 16, with no constant parameter made Arrhenius in either
 (0 of 47) and the GLS intervals of the chosen Arrhenius slopes holding the truth 36 times of
-38 (28 of 33 before). se(beta) is
+38 (28 of 33 before). On 42 fresh campaigns (README) all four kinds were right in 29; a
+constant a was held beside an Arrhenius k_min in 6 of 11 (its interval holding 0). se(beta) is
 inflated by the Birge ratio sqrt(chi2 / dof) when that exceeds 1 (scatter beyond the
 per-condition covariances -- specimen variation, model error -- must not count as
 evidence). ``evidence`` reports for each parameter its slope z and p-value in the last
 model that had it free, the step at which it was made constant, the partner that held it
-(``held_with``: partner, slope correlation, joint chi2 and p-value, the partner's move in se), the Birge ratio, and the
+(``held_with``: partner, slope correlation, joint chi2 and p-value, the partner's move in
+se), the Birge ratio, ``between_conditions`` (tau2 and its chi2), ``arrhenius_alternative``
+(E and its 95 % interval in the all-Arrhenius GLS, whatever kind was chosen), and the
 one-parameter weighted regression (:func:`regression`) with Delta AIC for reference.
 The GLS line is only the start of the joint fit (:mod:`plyfit.campaign.joint`), whose
 intervals are the ones to trust.
@@ -113,7 +116,8 @@ CRITERION = ("backward elimination at the 5 % level: all parameters Arrhenius (g
              "then the parameter with the smallest |slope z| of ln p against 1/T is made constant while "
              "|z| <= 1.96, except that a slope of k_min or a is held while the pair is jointly significant "
              "(Wald chi2, 2 dof, 5 %) and the other is not significant alone or would move by more than one "
-             "standard error (|rho z|) without it; the pair's slopes not held are removed after the others; generalised least squares with the conditions' covariances "
+             "standard error (|rho z|) without it; the pair's slopes not held are removed after the others; "
+             "generalised least squares with the conditions' covariances "
              "(statistical + interlayer bootstrap, a share tau2 of it each condition's own and the rest "
              "common to all conditions, tau2 by Paule-Mandel), se inflated by the Birge ratio when > 1")
 
