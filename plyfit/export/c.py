@@ -14,6 +14,7 @@ the card's constants generated into the file. Contract (issue 10)::
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from .common import ExportModel, c_double, comment_block, header_lines, taylor_rule_lines, taylor_thresholds, template
@@ -77,7 +78,9 @@ def render(model: ExportModel) -> dict[str, str]:
             E_OVER_R=c_double(c.activation_energy_J_mol / R_GAS_J_MOL_K),
             INV_T_CARD=c_double(1.0 / (c.temperature_C + KELVIN))) + "\n"
     values = dict(
-        EXP2_J64=_array(2.0 ** (j / 64) for j in range(64)), HEADER=head, N_SEG=str(c.n_segments), STATE_SIZE=str(model.state_size),
+        EXP2_J64=_array(2.0 ** (j / 64) for j in range(64)),
+        RP_INVC=_array(1.0 / (1.0 + (i + 0.5) / 64) for i in range(64)),
+        RP_LOG2C=_array(-math.log2(1.0 / (1.0 + (i + 0.5) / 64)) for i in range(64)), HEADER=head, N_SEG=str(c.n_segments), STATE_SIZE=str(model.state_size),
         HAS_T="1" if has_t else "0", T_PROTOTYPES=_T_PROTOTYPES if has_t else "",
         INV_H=_array(1.0 / h for h in c.h_m), WEIGHT=_array(c.weight),
         G_PA=c_double(c.G_Pa), K_MIN=c_double(c.k_min_per_s), A=c_double(c.a), M=c_double(c.m),
