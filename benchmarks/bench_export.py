@@ -4,6 +4,7 @@
     python benchmarks/bench_export.py --libm           # cost of the libm calls a segment update makes
     python benchmarks/bench_export.py --figure benchmarks/figures/export_verification.png
     python benchmarks/bench_export.py --accuracy           # law vs simulate against the host's dt
+    python benchmarks/bench_export.py --drift              # C builds vs a long-double build, 1e6 increments
 
 What it measures, with the C/PEEK card (configs/c_peek.yaml) compressed to N adaptive segments:
 
@@ -20,7 +21,14 @@ What it measures, with the C/PEEK card (configs/c_peek.yaml) compressed to N ada
    slid point tiled), dt = 1e-6 s, best of --repeats calls; also over P = 3000 points, whose
    state stays in the CPU cache between calls (the difference is memory traffic); and the
    exported module (plyfit export --format python, its ``step``) over P = 1e5 points.
-3. --libm: ns per call of pow, exp, log, expm1, sqrt and a division in a loop of independent
+3. --drift: rounding drift of the C kernel over 10^6 increments: each build (the flags of 1.)
+   against the same kernel compiled in long double (every ``double`` of the generated files
+   made ``long double``, <tgmath.h> for libm, the scalar build: the same equations and
+   constants with 64-bit mantissas and libm's long-double functions). Histories: 125 mm/min at
+   dt = 1e-6 s (1 s of sliding, through the peak), and at dt = 1e-5 s five periods of 2 s of
+   125 mm/min, a 0.2 s stop, -60 mm/min (reversal) and 5 mm/min. Printed: the largest
+   |tau - tau_ref| over all increments and at the last one, as a fraction of the peak.
+4. --libm: ns per call of pow, exp, log, expm1, sqrt and a division in a loop of independent
    calls (cc -O2), the bound on what one segment update can cost.
 
 Figures are point-updates per second (one point advanced by one increment, all N segments) and
@@ -91,6 +99,42 @@ int main(void)
     double *s = calloc((size_t)n, sizeof(double)), dt, ds;
     plyfit_law_init(s);
     while (scanf("%lf %lf", &dt, &ds) == 2) printf("%.17g\n", plyfit_law_step(s, dt, ds));
+    free(s);
+    return 0;
+}
+"""
+
+
+DRIFT_C = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "plyfit_law.h"
+#ifdef LONGREF
+typedef long double real;
+#else
+typedef double real;
+#endif
+/* argv: dt, steps, history (0: 125 mm/min; 1: 2 s periods of 125, stop, -60, 5 mm/min).
+ * Writes the stress after every increment as binary doubles to stdout. */
+static double rate_mm_s(int hist, double t)
+{
+    double u = t - 2.0 * (double)(long)(t / 2.0);
+    if (hist == 0 || u < 0.5) return 125.0 / 60.0;
+    if (u < 0.7) return 0.0;
+    return u < 1.5 ? -1.0 : 5.0 / 60.0;
+}
+int main(int argc, char **argv)
+{
+    double dt = atof(argv[1]), out;
+    long k, steps = atol(argv[2]);
+    int hist = atoi(argv[3]), n = plyfit_law_state_size();
+    real *s = calloc((size_t)n, sizeof(real));
+    (void)argc;
+    plyfit_law_init(s);
+    for (k = 0; k < steps; k++) {
+        out = (double)plyfit_law_step(s, dt, rate_mm_s(hist, (double)k * dt) * dt);
+        fwrite(&out, sizeof out, 1, stdout);
+    }
     free(s);
     return 0;
 }
@@ -236,6 +280,45 @@ def bench_libm():
         print(f"  {name:9s} {float(ns):6.2f} ns")
 
 
+def _long_double_sources(folder: Path):
+    """Rewrite the generated plyfit_law.{c,h} in ``folder`` to long double (the reference)."""
+    import re
+    for name in ("plyfit_law.c", "plyfit_law.h"):
+        f = folder / name
+        text = re.sub(r"\bdouble\b", "long double", f.read_text())
+        f.write_text(text.replace("#include <math.h>", "#include <tgmath.h>"))
+
+
+def drift(card, segments=10, steps=1_000_000):
+    """Largest deviation of each C build from its long-double build over ``steps`` increments."""
+    model = ExportModel.build(card, reduce_order(card, segments=segments))
+    print(f"rounding drift of the C kernel ({segments} segments) over {steps} increments: "
+          f"max |tau - tau_long_double| over all increments, and at the last one, / peak")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        runs = {}
+        for label, flags in (("long double", ["-std=c99", "-O2", "-DPLYFIT_LAW_SCALAR", "-DLONGREF"]),) + C_FLAGS:
+            folder = tmp / label.replace(" ", "_").replace("=", "")
+            folder.mkdir()
+            c_target.write(model, folder)
+            if label == "long double":
+                _long_double_sources(folder)
+            (folder / "drift.c").write_text(DRIFT_C)
+            subprocess.run([_cc(), *flags, "-o", str(folder / "drift"), str(folder / "drift.c"),
+                            str(folder / "plyfit_law.c"), "-lm"], check=True)
+            runs[label] = folder / "drift"
+        for dt, hist, what in ((1e-6, 0, "125 mm/min"), (1e-5, 1, "125, stop, -60, 5 mm/min")):
+            out = {label: np.frombuffer(subprocess.run([str(exe), repr(dt), str(steps), str(hist)],
+                                                       capture_output=True, check=True).stdout, float)
+                   for label, exe in runs.items()}
+            ref = out.pop("long double")
+            peak = np.max(np.abs(ref))
+            for label, tau in out.items():
+                err = np.abs(tau - ref) / peak
+                print(f"  dt = {dt:g} s, {what:24s} cc {label:27s}: max {err.max():.2e}, "
+                      f"last {err[-1]:.2e} of the peak ({peak:.4g} Pa)", flush=True)
+
+
 def figure(card, path: Path, segments: int | None):
     from plyfit.export.verify import plot_verification, verify
     model = ExportModel.build(card, reduce_order(card, segments=segments) if segments
@@ -290,6 +373,7 @@ def main(argv=None):
     ap.add_argument("--figure-segments", type=int, help="segments of the figure (default: --tolerance 1)")
     ap.add_argument("--accuracy", action="store_true", help="print the accuracy against dt and stop")
     ap.add_argument("--libm", action="store_true", help="print the cost of the libm calls and stop")
+    ap.add_argument("--drift", action="store_true", help="print the rounding drift of the C builds over 1e6 increments and stop")
     args = ap.parse_args(argv)
     card = plyfit.load_card(args.card)
     if args.figure:
@@ -300,6 +384,9 @@ def main(argv=None):
         return
     if args.libm:
         bench_libm()
+        return
+    if args.drift:
+        drift(card)
         return
     segs = args.segments or [1, 5, 10, 48]
     print(f"plyfit {plyfit.__version__}, {platform.python_implementation()} {platform.python_version()}, "

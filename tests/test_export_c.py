@@ -186,3 +186,77 @@ def test_many_points_keep_their_own_state(exported):
     _, results = run(exe, cases, folder)
     peaks = [r[0].max() for r in results]
     assert peaks[0] < peaks[1] < peaks[2]
+
+
+POWER_DRIVER = r"""
+#include <stdio.h>
+#include "plyfit_law.c"
+/* the kernel's own powers, lane by lane: reads "y x_1 .. x_VW", prints vpow_cross(x_l, y) and
+ * rate_power(x_l, y) for each lane */
+int main(void)
+{
+    double x[VW], y, out[VW];
+    int l;
+    printf("%d\n", VW);
+    while (scanf("%lf", &y) == 1) {
+        for (l = 0; l < VW; l++) if (scanf("%lf", &x[l]) != 1) return 1;
+        vstore(out, vpow_cross(vload(x), y));
+        for (l = 0; l < VW; l++) printf("%.17g %.17g\n", out[l], rate_power(x[l], y));
+    }
+    return 0;
+}
+"""
+
+
+@pytest.mark.parametrize("flags", [[], ["-O3", "-march=native"]], ids=["sse2", "native"])
+def test_the_kernels_own_powers_keep_their_stated_error_bounds(peek, tmp_path, flags):
+    """vpow_cross (the Cross power x^y, 0 <= y <= 1) and rate_power (a V^m) against x^y in
+    40-digit decimal arithmetic, over x from 1e-300 to 1e300 (log-uniform, plus the edges of
+    the reductions: sqrt(2) 2^k and the 64 intervals of the mantissa): the bounds the source
+    states, |rel. error| < 6e-14 + 1.6e-16 |t| and < 5e-16 + 2.3e-16 (|t| + |y|), t = y log2 x."""
+    from decimal import Decimal, getcontext
+    if "-march=native" in flags:
+        probe = subprocess.run([CC, "-march=native", "-x", "c", "-c", "-o", "/dev/null", "-"],
+                               input="int x;", capture_output=True, text=True)
+        if probe.returncode != 0:
+            pytest.skip("the compiler does not take -march=native here")
+    model = ExportModel.build(peek, reduce_order(peek, segments=10))   # the vector build
+    c_target.write(model, tmp_path)
+    (tmp_path / "power.c").write_text(POWER_DRIVER)
+    exe = tmp_path / "power"
+    res = subprocess.run([CC, *CFLAGS, *flags, "-o", str(exe), str(tmp_path / "power.c"), "-lm"],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    rng = np.random.default_rng(7)
+    k = rng.integers(-60, 60, 64)
+    xs = np.concatenate([10.0 ** rng.uniform(-300, 300, 256), 10.0 ** rng.uniform(-6, 6, 256),
+                         np.sqrt(2.0) * 2.0 ** k * (1.0 + rng.uniform(-1e-12, 1e-12, 64)),
+                         2.0 ** k * (1.0 + (np.arange(64) + rng.choice([0.0, 0.5, 1.0], 64)) / 64)])
+    getcontext().prec = 40
+    lanes = int(subprocess.run([str(exe)], input="", capture_output=True, text=True).stdout)
+    assert lanes >= 2                                  # the vector build, not libm
+
+    def powers(y, x):
+        lines = [f"{y!r} " + " ".join(repr(float(v)) for v in x[i:i + lanes]) for i in range(0, x.size, lanes)]
+        out = subprocess.run([str(exe)], input="\n".join(lines), capture_output=True, text=True)
+        return np.array(out.stdout.split()[1:], dtype=float).reshape(-1, 2)
+
+    for y in (0.0, 0.05, 0.38, 0.62, 0.95, 1.0, 1.95, 3.0):
+        got = powers(y, xs)
+        assert got.shape == (xs.size, 2), out.stderr
+        exact = [Decimal(float(v)) ** Decimal(y) for v in xs]
+        rel = np.array([[abs(float((Decimal(float(g)) - e) / e)) for g in row] for row, e in zip(got, exact)])
+        t = np.abs(y * np.log2(xs))
+        if y <= 1.0:
+            assert np.all(rel[:, 0] <= 6e-14 + 1.6e-16 * t), (y, rel[:, 0].max())
+            assert np.max(rel[np.abs(np.log2(xs)) < 100, 0]) < 1e-13, y
+        inside = t < 999.0                        # beyond that rate_power hands over to pow
+        assert np.all(rel[inside, 1] <= 5e-16 + 2.3e-16 * (t[inside] + y)), (y, rel[:, 1].max())
+        # speeds of 1e-6 to 1e6 mm/s: within a few ulp of the correctly rounded power
+        assert np.max(rel[np.abs(np.log10(xs)) <= 6.0, 1]) < 1.5e-14, y
+    # the edges rate_power hands to libm's pow: V = 0, subnormal, beyond 2^1000, NaN
+    edges = np.array([0.0, 1e-310, 1e305, np.nan])
+    for y, want in ((1.95, [0.0, 0.0, np.inf, np.nan]), (0.62, [0.0, 1e-310 ** 0.62, 1e305 ** 0.62, np.nan])):
+        rate = powers(y, np.resize(edges, lanes * 4))[:, 1]
+        for got, x, w in zip(rate, np.resize(edges, lanes * 4), np.resize(want, lanes * 4)):
+            assert (np.isnan(got) and np.isnan(w)) or got == pytest.approx(w, rel=1e-15, abs=0.0), (x, y, got)
