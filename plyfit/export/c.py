@@ -77,10 +77,12 @@ def render(model: ExportModel) -> dict[str, str]:
         t_consts = Template(_T_CONSTANTS).substitute(
             E_OVER_R=c_double(c.activation_energy_J_mol / R_GAS_J_MOL_K),
             INV_T_CARD=c_double(1.0 / (c.temperature_C + KELVIN))) + "\n"
+    inv_c = [1.0 / (1.0 + (i + 0.5) / 64) for i in range(64)]    # rate_power's 1/c_i, as rounded
+    taylor = taylor_thresholds()
     values = dict(
         EXP2_J64=_array(2.0 ** (j / 64) for j in range(64)),
-        RP_INVC=_array(1.0 / (1.0 + (i + 0.5) / 64) for i in range(64)),
-        RP_LOG2C=_array(-math.log2(1.0 / (1.0 + (i + 0.5) / 64)) for i in range(64)), HEADER=head, N_SEG=str(c.n_segments), STATE_SIZE=str(model.state_size),
+        RP_INVC=_array(inv_c), RP_LOG2C=_array(-math.log2(v) for v in inv_c),
+        HEADER=head, N_SEG=str(c.n_segments), STATE_SIZE=str(model.state_size),
         HAS_T="1" if has_t else "0", T_PROTOTYPES=_T_PROTOTYPES if has_t else "",
         INV_H=_array(1.0 / h for h in c.h_m), WEIGHT=_array(c.weight),
         G_PA=c_double(c.G_Pa), K_MIN=c_double(c.k_min_per_s), A=c_double(c.a), M=c_double(c.m),
@@ -89,7 +91,7 @@ def render(model: ExportModel) -> dict[str, str]:
         IMMEDIATE="1" if c.slip_onset == "immediate" else "0",
         T_CONSTANTS=t_consts, T_FUNCTIONS=_T_FUNCTIONS if has_t else "",
         TAYLOR_RULE=comment_block(taylor_rule_lines(_TAYLOR_USE), " * "),
-        TAYLOR_X3=c_double(taylor_thresholds()[3]), TAYLOR_X4=c_double(taylor_thresholds()[4]))
+        TAYLOR_X3=c_double(taylor[3]), TAYLOR_X4=c_double(taylor[4]))
     return {"plyfit_law.h": template("plyfit_law.h.tmpl").substitute(values),
             "plyfit_law.c": template("plyfit_law.c.tmpl").substitute(values)}
 
