@@ -184,7 +184,7 @@ def test_collinear_slopes_jointly_significant_are_both_kept():
     assert ev["a"]["held_with"]["parameter"] == "k_min_per_s" or ev["k_min_per_s"]["held_with"]["parameter"] == "a"
     for n, j in (("k_min_per_s", 1), ("a", 2)):   # exact data: the GLS start is the truth
         assert laws[n].activation_energy_J_mol == pytest.approx(-R * slopes[j], rel=1e-6)
-    off, _ = select_laws(res, temps, NAMES, {}, 385.0, collinear=None)
+    off, _ = select_laws(res, temps, NAMES, {}, 385.0, joint_rule=False)
     assert sorted(off[n].kind for n in ("k_min_per_s", "a")) == ["arrhenius", "constant"]
     assert off["G_Pa"].kind == "constant"
 
@@ -210,7 +210,7 @@ def test_collinear_pair_not_jointly_significant_is_made_constant():
     assert np.all(np.abs(z) < 1.96) and chi2 > 5.99, (z, chi2)   # jointly significant, uncorrelated
     laws, ev = select_laws(res, temps, NAMES, {}, 385.0)
     assert [laws[n].kind for n in NAMES] == ["constant", "arrhenius", "arrhenius", "constant"], ev
-    off, _ = select_laws(res, temps, NAMES, {}, 385.0, collinear=None)
+    off, _ = select_laws(res, temps, NAMES, {}, 385.0, joint_rule=False)
     assert all(off[n].kind == "constant" for n in NAMES)
 
 

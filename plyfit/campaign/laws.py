@@ -111,7 +111,6 @@ CHI2_2DOF_5PCT = float(_stats.chi2.ppf(0.95, 2))   # 5.99: joint test of two slo
 # keep a constant G Arrhenius (seen on tests/test_campaign.py's tiny campaign).
 JOINT_PAIRS = frozenset({frozenset(("k_min_per_s", "a"))})
 SHIFT_LIMIT = 1.0  # a partner significant alone holds j when j's removal moves it by more (its se)
-COLLINEAR = 0.0    # |correlation| of the pair's slopes from which the joint rule applies (any: Eq. 10)
 CRITERION = ("backward elimination at the 5 % level: all parameters Arrhenius (given kinds fixed), "
              "then the parameter with the smallest |slope z| of ln p against 1/T is made constant while "
              "|z| <= 1.96, except that a slope of k_min or a is held while the pair is jointly significant "
@@ -164,6 +163,12 @@ def points_of(results: Sequence, temperatures_C: Sequence[float], name: str) -> 
     return out
 
 
+def inverse_offsets(temperatures_C: Sequence[float], reference_temperature_C: float) -> list[float]:
+    """x_c = 1/T_c - 1/T_ref [1/K], the abscissa of every law line."""
+    x0 = inverse_temperature(reference_temperature_C)
+    return [inverse_temperature(t) - x0 for t in temperatures_C]
+
+
 def reference_temperature(temperatures_C: Sequence[float]) -> float:
     """The temperature at the mean of 1/T, rounded to 1 C (value and E nearly uncorrelated there)."""
     inv = float(np.mean([inverse_temperature(t) for t in temperatures_C]))
@@ -179,8 +184,7 @@ def regression(points: Sequence[Point], reference_temperature_C: float) -> dict:
         out.update(constant_value=_wmean_value(use, points), slope_z=None, p_value=None,
                    note="fewer than two temperatures with an informative interval: constant")
         return out
-    x = np.array([inverse_temperature(p.temperature_C) - inverse_temperature(reference_temperature_C)
-                  for p in use])
+    x = np.array(inverse_offsets([p.temperature_C for p in use], reference_temperature_C))
     y = np.log([p.value for p in use])
     w = 1.0 / np.array([p.se_log for p in use]) ** 2
     c0 = float(np.sum(w * y) / np.sum(w))
@@ -250,7 +254,7 @@ def law_through(temperatures_C: Sequence[float], values: Sequence[float], kind: 
     y = np.log(np.asarray(values, float))
     if kind == "constant" or len({round(t, 6) for t in temperatures_C}) < 2:
         return TemperatureLaw("constant", float(np.exp(np.mean(y))), reference_temperature_C)
-    x = np.array([inverse_temperature(t) - inverse_temperature(reference_temperature_C) for t in temperatures_C])
+    x = np.array(inverse_offsets(temperatures_C, reference_temperature_C))
     beta, c = np.polyfit(x, y, 1)
     return TemperatureLaw("arrhenius", float(np.exp(c)), reference_temperature_C, float(-R_GAS * beta))
 
@@ -498,8 +502,7 @@ def propagated_interlayer_covariance(results, temperatures_C, names: Sequence[st
     part shifts every ln p_ref but cancels in the slopes). Returned in the joint fit's spec names and x (ln p_ref; E in J/mol =
     -R beta); None when no condition has a bootstrap.
     """
-    x0 = inverse_temperature(reference_temperature_C)
-    xs = [inverse_temperature(t) - x0 for t in temperatures_C]
+    xs = inverse_offsets(temperatures_C, reference_temperature_C)
     st = stacked_covariance(results, names, xs=xs)
     if not st["bootstrap"]:
         return None
@@ -522,26 +525,23 @@ def _slope_correlation(fitg: dict, S: Sequence[int], j: int, k: int) -> float:
     return float(cov[i, m] / math.sqrt(cov[i, i] * cov[m, m]))
 
 
-def _partners(fitg: dict, S: Sequence[int], j: int, collinear: float | None, z: dict,
-              names: Sequence[str]) -> list[int]:
-    """The free slopes k != j, significant alone or not, that form a pair of
-    :data:`JOINT_PAIRS` with j and whose correlation with slope j is at least ``collinear`` in
-    magnitude (none when ``collinear`` is None)."""
-    if collinear is None:
+def _partners(S: Sequence[int], j: int, names: Sequence[str], joint_rule: bool) -> list[int]:
+    """The free slopes k != j, significant alone or not and whatever their correlation, that
+    form a pair of :data:`JOINT_PAIRS` with j (none when ``joint_rule`` is off)."""
+    if not joint_rule:
         return []
-    return [k for k in S if k != j
-            and frozenset((names[j], names[k])) in JOINT_PAIRS
-            and abs(_slope_correlation(fitg, S, j, k)) >= collinear]
+    return [k for k in S if k != j and frozenset((names[j], names[k])) in JOINT_PAIRS]
 
 
-def _held_by_partner(fitg: dict, S: Sequence[int], j: int, collinear: float | None, z: dict,
+def _held_by_partner(fitg: dict, S: Sequence[int], j: int, joint_rule: bool, z: dict,
                      names: Sequence[str], record: dict) -> bool:
-    """True when slope j, not significant alone, and a slope it is strongly correlated with
-    are jointly significant (the joint rule of the module docstring).
+    """True when slope j, not significant alone, and its partner are jointly significant and
+    the partner is not significant alone or would be moved by j's removal (the joint rule of
+    the module docstring).
 
-    Partners: the other slopes still free with |rho(beta_j, beta_k)| >= ``collinear``, also
-    one that is significant alone: with |rho| >= 0.8, making j constant moves the partner's
-    slope by rho z_j of its standard errors and shrinks them by sqrt(1 - rho^2) -- the
+    Partners: the other slope of the pair if still free, also one that is significant alone:
+    making j constant moves the partner's slope by rho z_j of its standard errors and
+    shrinks them by sqrt(1 - rho^2) -- the
     partner then carries j's share with an interval that excludes the truth (measured on the
     shipped sample campaign: a's slope alone z = -13.8, E 101 +- 14 kJ/mol against the true
     50, after k_min, z = 1.94, was made constant). Jointly significant: the Wald
@@ -551,20 +551,21 @@ def _held_by_partner(fitg: dict, S: Sequence[int], j: int, collinear: float | No
     hand its share to the other with an interval that no longer holds the truth.
     A partner that is significant alone holds j only when j's removal would move it by more
     than :data:`SHIFT_LIMIT` of its standard errors (|rho z_j|; module docstring).
-    ``collinear`` None: never held. The partner found is recorded in ``record``.
+    ``joint_rule`` False: never held. The partner found is recorded in ``record``.
     """
     S = list(S)
     cov = fitg["cov_slopes"]
-    for other in _partners(fitg, S, j, collinear, z, names):
+    for other in _partners(S, j, names, joint_rule):
         idx = [S.index(j), S.index(other)]
         b = np.array([fitg["beta"][j], fitg["beta"][other]])
         try:
             chi2 = float(b @ np.linalg.solve(cov[np.ix_(idx, idx)], b))
         except np.linalg.LinAlgError:
             continue
-        shift = abs(_slope_correlation(fitg, S, j, other)) * abs(fitg["beta"][j] / fitg["beta_se"][j])
+        rho = _slope_correlation(fitg, S, j, other)
+        shift = abs(rho) * z[j]
         if chi2 > CHI2_2DOF_5PCT and (z.get(other, math.inf) <= Z_CRITICAL or shift > SHIFT_LIMIT):
-            record["held_with"] = {"parameter": names[other], "slope_correlation": _slope_correlation(fitg, S, j, other),
+            record["held_with"] = {"parameter": names[other], "slope_correlation": rho,
                                    "joint_chi2": chi2, "joint_p_value": float(_stats.chi2.sf(chi2, 2)),
                                    "partner_shift_se": shift}
             return True
@@ -573,13 +574,12 @@ def _held_by_partner(fitg: dict, S: Sequence[int], j: int, collinear: float | No
 
 def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Sequence[str],
                 forced: dict[str, str], reference_temperature_C: float, *, total: bool = True,
-                collinear: float | None = COLLINEAR) -> tuple[dict, dict]:
+                joint_rule: bool = True) -> tuple[dict, dict]:
     """Laws (GLS start values) and evidence of the parameters ``names`` (module docstring);
-    ``total`` False leaves the interlayer part out of the conditions' covariance; ``collinear``
-    (a correlation, or None) keeps a slope that is significant jointly with a strongly
-    correlated one (:func:`_held_by_partner`)."""
-    x0 = inverse_temperature(reference_temperature_C)
-    xs = [inverse_temperature(t) - x0 for t in temperatures_C]
+    ``total`` False leaves the interlayer part out of the conditions' covariance;
+    ``joint_rule`` False makes no slope of k_min and a held by the other
+    (:func:`_held_by_partner`)."""
+    xs = inverse_offsets(temperatures_C, reference_temperature_C)
     st = stacked_covariance(results, names, total, xs=xs)
     p = len(names)
     theta_t, sigma_t, v_pivot = pivot_stacked(st, names)
@@ -599,12 +599,12 @@ def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Seque
         for j in cand:
             steps[j] = _slope_record(fitg, j, step)
         removable = [j for j in cand if z[j] <= Z_CRITICAL
-                     and not _held_by_partner(fitg, S, j, collinear, z, names, steps[j])]
+                     and not _held_by_partner(fitg, S, j, joint_rule, z, names, steps[j])]
         if not removable:
             break
-        # a slope with a collinear partner is judged with it last: first the others go (their
+        # a slope of the pair is judged with its partner last: first the others go (their
         # removal sharpens the pair's joint test), then the pair, if not jointly significant
-        alone = [j for j in removable if not _partners(fitg, S, j, collinear, z, names)]
+        alone = [j for j in removable if not _partners(S, j, names, joint_rule)]
         weakest = min(alone or removable, key=lambda j: (z[j], j))
         steps[weakest]["made_constant_at_step"] = step
         S = [j for j in S if j != weakest]
