@@ -111,3 +111,15 @@ def test_gitignore_covers_the_readme_example_outputs():
                 if ln.strip() and not ln.startswith("#")}
     missing = sorted(t for t in targets if t.split("/")[0] not in patterns)
     assert not missing, f".gitignore lacks {missing}"
+
+
+def test_the_command_line_starts_without_plotting_or_fitting_modules():
+    """`plyfit --help` and every worker process (spawned workers import the command line's
+    main module) load the command line without matplotlib.pyplot (~0.4 s) or the fit engine:
+    those are imported by the command that needs them."""
+    import subprocess
+    import sys
+    code = ("import sys, plyfit.cli; "
+            "print(sorted(m for m in ('matplotlib.pyplot', 'plyfit.fit.engine', 'scipy.optimize') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

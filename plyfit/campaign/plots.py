@@ -11,12 +11,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.ticker import FuncFormatter
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.ticker import FuncFormatter  # noqa: E402
+from ..plots.style import pyplot
+
+plt = pyplot()
 
 from ..fit.grid import group_rate_mm_min, rate_groups, replicate_band  # noqa: E402
 from ..fit.plots import rate_colours  # noqa: E402

@@ -6,11 +6,11 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import matplotlib
 import matplotlib.ticker
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from ..plots.style import pyplot
+
+plt = pyplot()
 
 
 def plot_design(ddoc: dict, path: Path) -> None:

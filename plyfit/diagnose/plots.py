@@ -56,9 +56,8 @@ def _rect(j, i, hatch=False):
 
 def plot_diagnosis(diag, path: Path, *, title: str | None = None) -> None:
     """Write diagnosis.png for ``diag`` (a :class:`~plyfit.diagnose.run.Diagnosis`)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from ..plots.style import pyplot
+    plt = pyplot()
 
     loc = diag.locator
     doc = diag.document

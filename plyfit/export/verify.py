@@ -76,9 +76,8 @@ def verify(model, dt_s: float = 1e-3, kernel=None, kernel_label: str | None = No
 
 
 def plot_verification(ver: Verification, path: Path, title: str = "", segments: int | None = None) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from ..plots.style import pyplot
+    plt = pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(7.0, 7.2), sharex=True, constrained_layout=True,
                              gridspec_kw={"height_ratios": [1, 2.4, 1.3]})
     t = ver.time_s

@@ -14,10 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..plots.style import (DEFAULT_DPI, DEFAULT_FORMAT, DISP_LABEL, MODEL_DASHES, REPLICATE_STYLES, degrees, plt,
+from ..plots.style import (DEFAULT_DPI, DEFAULT_FORMAT, DISP_LABEL, MODEL_DASHES, REPLICATE_STYLES, degrees, pyplot,
                            rate_colours, save_figure, stress_axes)
 from .grid import group_rate_mm_min, rate_groups, replicate_band
 
+plt = pyplot()
 FIGURES = ("fit", "residuals")
 
 

@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from ..physics.interlayer import Interlayer
-from .style import DEFAULT_DPI, DEFAULT_FORMAT, SEGMENT_COLOUR, degrees, plt, save_figure
+from .style import DEFAULT_DPI, DEFAULT_FORMAT, SEGMENT_COLOUR, degrees, pyplot, save_figure
+
+plt = pyplot()
 
 
 def sorted_curve(inter: Interlayer) -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,9 @@ from typing import Sequence
 import numpy as np
 
 from .style import (DEFAULT_DPI, DEFAULT_FORMAT, FONT, HISTORY_COLOURS, MODEL_DASHES, STATE_COLOURS,
-                    TIME_LABEL, degrees, plt, rate_colours, save_figure, stress_axes)
+                    TIME_LABEL, degrees, pyplot, rate_colours, save_figure, stress_axes)
+
+plt = pyplot()
 
 
 def history_of(curve):

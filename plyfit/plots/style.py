@@ -14,10 +14,16 @@ import re
 from pathlib import Path
 from typing import Sequence
 
-import matplotlib
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+def pyplot():
+    """matplotlib.pyplot on the non-interactive Agg backend, imported on first use: the
+    format helpers here serve every command's option checks, and importing pyplot (~0.4 s)
+    only when a figure is drawn keeps ``plyfit`` quick to start -- and its worker processes,
+    which import the command line's module when they are spawned."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
 
 RATE_CMAP = "plasma"
 RATE_RANGE = (0.0, 0.62)         # darkest .. lightest part of the map used (contrast >= 3:1 on white)
@@ -51,7 +57,7 @@ def rate_colours(rates: Sequence[float]) -> dict[float, tuple]:
     grey level along :data:`RATE_CMAP` within :data:`RATE_RANGE` (see the module docstring)."""
     import numpy as np
     uniq = sorted(set(float(r) for r in rates))
-    cmap = plt.get_cmap(RATE_CMAP)
+    cmap = pyplot().get_cmap(RATE_CMAP)
     lo, hi = RATE_RANGE
     if len(uniq) == 1:
         return {uniq[0]: cmap(lo)}
@@ -99,6 +105,7 @@ def save_figure(fig, path: str | Path, fmt: str = DEFAULT_FORMAT, *, dpi: int = 
     """
     fmt = check_format(fmt)
     out = figure_path(path, fmt)
+    plt = pyplot()
     with plt.rc_context(_RC_FILES):
         fig.savefig(out, format=fmt, dpi=dpi, metadata=_METADATA[fmt])
     if close:
@@ -114,7 +121,7 @@ def reproducible_files():
     if old is None:
         os.environ["SOURCE_DATE_EPOCH"] = "0"
     try:
-        with plt.rc_context(_RC_FILES):
+        with pyplot().rc_context(_RC_FILES):
             yield
     finally:
         if old is None:

@@ -29,7 +29,8 @@ class Context:
     def figure(self, key: str, title: str, caption: str, fig, size: str = "") -> FigureRef:
         """Register a drawn figure (PNG for the HTML, the figure itself for the PDF) and return
         the block that places it."""
-        import matplotlib.pyplot as plt
+        from ..plots.style import pyplot
+        plt = pyplot()
 
         from .figures import to_png
         self.figures[key] = Figure(key, title, caption, to_png(fig), fig if self.keep_figures else None, size)

@@ -44,7 +44,8 @@ class Report:
 
 def build_report(path: str | Path, *, pdf: bool = False, csv_name: str = RATE_CSV) -> Report:
     """Load, analyse, draw and render the report of one output folder (nothing is written)."""
-    import matplotlib.pyplot as plt
+    from ..plots.style import pyplot
+    plt = pyplot()
 
     folder = load_folder(path)
     a = analyse(folder)

@@ -14,15 +14,14 @@ import io
 import math
 from typing import Sequence
 
-import matplotlib
+import matplotlib.patches
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+from ..plots.style import (DISP_LABEL, FONT, HISTORY_COLOURS, MODEL_DASHES, RATE_LABEL, REPLICATE_STYLES, STATE_COLOURS,
+                           TAU_LABEL, pyplot, rate_colours, stress_axes)
 
-from ..plots.style import (DISP_LABEL, FONT, HISTORY_COLOURS, MODEL_DASHES, RATE_LABEL, REPLICATE_STYLES, STATE_COLOURS,  # noqa: E402
-                           TAU_LABEL, rate_colours, stress_axes)
+plt = pyplot()
 
 PNG_DPI = 130      # figures embedded in the HTML (the PDF draws them as vector graphics)
 

@@ -13,18 +13,17 @@ import io
 from dataclasses import dataclass
 from functools import lru_cache
 
-import matplotlib
+import matplotlib.text
+from matplotlib.backends.backend_pdf import PdfPages
+from matplotlib.font_manager import FontProperties
+from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import matplotlib.text  # noqa: E402
-from matplotlib.backends.backend_pdf import PdfPages  # noqa: E402
-from matplotlib.font_manager import FontProperties  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-from matplotlib.patches import Rectangle  # noqa: E402
+from .. import __version__
+from ..plots.style import pyplot
+from .blocks import Box, Bullets, Figure, FigureRef, Heading, Para, Run, Section, Table, runs
 
-from .. import __version__  # noqa: E402
-from .blocks import Box, Bullets, Figure, FigureRef, Heading, Para, Run, Section, Table, runs  # noqa: E402
+plt = pyplot()
 
 A4_IN = (8.27, 11.69)                   # portrait, inches
 MARGIN_IN = (0.75, 0.8, 0.75, 0.75)     # left, top, right, bottom
