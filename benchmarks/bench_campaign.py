@@ -319,7 +319,8 @@ class TimedPool:
         return self.inner.__exit__(*exc)
 
 
-STAGES = {"fit": "conditions", "bootstrap": "conditions", "joint": "joint_and_held_out",
+STAGES = {"optimum": "conditions", "condition_profile": "conditions", "bootstrap": "conditions",
+          "finish": "conditions", "joint": "joint_and_held_out",
           "held": "joint_and_held_out", "profile": "joint_and_held_out"}
 
 

@@ -177,6 +177,27 @@ def test_joint_predictor_maps_laws_to_each_condition(tiny):
             np.testing.assert_allclose(joint[jp.offsets[k] + j], own[j], rtol=1e-12)
 
 
+def test_condition_fits_are_plyfit_fits(tiny):
+    """The campaign cuts each condition's fit into jobs (optimum, one profile each, finish);
+    the pieces give plyfit.fit.fit's result: the same optimum to the bit, the same profile
+    intervals within the profiles' stopping rule (|z - q| <= 0.05 q, far below 1 % of the
+    interval here)."""
+    from plyfit.fit import fit
+    camp = load_campaign(tiny)
+    out = run_campaign(camp, settings={"interlayer_bootstrap": 0})
+    s = out.settings
+    for c, res in zip(camp.conditions, out.condition_results):
+        pred = BasePredictor(c.card, load_recordings(c.files, card=c.card), segments=s["segments"],
+                             grid_points=s["grid_points"])
+        ref = fit(pred, free=s["free"], seed=s["seed"], n_starts=s["starts"], robust=s["robust"],
+                  weights=s["weights"], profiles=s["profiles"], leave_one_rate_out=s["leave_one_rate_out"])
+        assert res.values == ref.values
+        assert res.rmse_kPa == ref.rmse_kPa
+        for n in s["free"]:
+            lo, hi = ref.ci95[n]
+            np.testing.assert_allclose(res.ci95[n], (lo, hi), rtol=0, atol=0.01 * (hi - lo))
+
+
 def test_json_without_out_prints_campaign_json_and_writes_nothing(tiny, serial):
     before = sorted(p.name for p in tiny.parent.iterdir())
     rc, so, se = run(["campaign", tiny, "--json", "-q"])

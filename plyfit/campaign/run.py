@@ -5,16 +5,22 @@ Stages (each a function below):
 1. :func:`load_conditions` -- each condition's recordings, loaded against its own card (the
    base card at the condition's temperature and pressure, with its overrides), so the
    loaders' header checks compare each recording with its own condition.
-2. :func:`fit_condition` (one job per condition) -- exactly ``plyfit fit``'s engine:
-   :func:`plyfit.fit.fit` on a :class:`~plyfit.fit.BasePredictor`, then its interlayer
-   bootstrap (``plyfit fit --interlayer-bootstrap N``, :mod:`plyfit.fit.bootstrap`;
+2. Per condition exactly ``plyfit fit``'s engine, :func:`plyfit.fit.fit` on a
+   :class:`~plyfit.fit.BasePredictor`, cut into jobs: :func:`condition_optimum` (the
+   multi-start up to the optimum and its uncertainty), then one job per profiled parameter
+   (:func:`plyfit.fit.engine.profile_parameter`) and :func:`finish_condition`; then its
+   interlayer bootstrap (``plyfit fit --interlayer-bootstrap N``, :mod:`plyfit.fit.bootstrap`;
    setting ``interlayer_bootstrap``, default :data:`INTERLAYER_BOOTSTRAP`, 0 to skip): each
    condition's specimens have their own h(x), so its estimates carry an uncertainty the
    statistical interval does not hold and that differs from condition to condition. The
    bootstrap's refits are jobs of their own, :data:`BOOTSTRAP_CHUNK` realisations each
-   (:func:`bootstrap_chunk`), started as soon as their condition's fit is done and combined
-   here (:func:`plyfit.fit.bootstrap.apply_bootstrap`): a realisation's refit does not depend
-   on the others run with it, so the numbers are those of ``plyfit fit``.
+   (:func:`bootstrap_chunk`), started with the profiles as soon as their condition's optimum
+   is found and combined here (:func:`plyfit.fit.bootstrap.apply_bootstrap`): a
+   realisation's refit does not depend on the others run with it, so the numbers are those
+   of ``plyfit fit``. Cutting a fit into ~0.3-1.5 s jobs keeps two workers busy to the end
+   of the stage (one job per condition left one worker idle for a whole fit of ~3 s). The
+   profiles computed alone are those of ``plyfit fit`` within its stopping rule (see stage 4;
+   equal to the last digit on the sample campaign's three conditions).
 3. :func:`choose_laws` -- per parameter constant or Arrhenius from the per-condition values
    and intervals (:mod:`plyfit.campaign.laws` states the criterion); kinds given in the
    campaign file are forced. tau_c2/tau_y get a law only when asked. The evidence uses the
@@ -40,7 +46,8 @@ Stages (each a function below):
 Every job is computed by the same code from the same inputs wherever it runs, and the jobs
 are the same whatever runs them: one :func:`plyfit.parallel.open_pool` runs them serially, in
 a process pool or on a dask cluster, with identical results. Jobs that need a finished job
-(a condition's bootstrap chunks, the joint fit's profiles) are queued as it finishes
+(a condition's profiles and bootstrap chunks, its finish after its profiles, the joint
+fit's profiles) are queued as it finishes
 (:meth:`plyfit.parallel.SerialPool.run`), behind those waiting, so two workers stay busy
 across the dependency; the longest jobs are given first (the conditions with the most
 recordings, the joint fit before the held-out refits).
@@ -96,13 +103,32 @@ def _predictor(card: Card, recordings, settings: dict) -> BasePredictor:
     return BasePredictor(card, recordings, segments=settings["segments"], grid_points=settings["grid_points"])
 
 
-def fit_condition(job: ConditionJob) -> FitResult:
-    """One condition fitted as ``plyfit fit`` does it, before its interlayer bootstrap (the
-    result keeps its problem for the :func:`bootstrap_chunk` jobs; the stage drops it)."""
+def condition_optimum(job: ConditionJob) -> FitState:
+    """One condition fitted as ``plyfit fit`` does it, up to its optimum and the uncertainty
+    there (:func:`plyfit.fit.engine.fit_to_optimum`); its profiles and interlayer bootstrap
+    follow as jobs of their own, and :func:`finish_condition` completes the fit."""
     s = job.settings
-    pred = _predictor(job.card, job.recordings, s)
-    return fit(pred, free=s["free"], seed=s["seed"], n_starts=s["starts"], robust=s["robust"],
-               weights=s["weights"], profiles=s["profiles"], leave_one_rate_out=s["leave_one_rate_out"])
+    return fit_to_optimum(_predictor(job.card, job.recordings, s), free=s["free"], seed=s["seed"],
+                          n_starts=s["starts"], robust=s["robust"], weights=s["weights"],
+                          profiles=s["profiles"], leave_one_rate_out=s["leave_one_rate_out"])
+
+
+def finish_condition(state: FitState, profiles: Sequence[dict]) -> FitResult:
+    """The rest of :func:`plyfit.fit.fit` after the :func:`plyfit.fit.engine.profile_parameter`
+    jobs of ``state``: the parameter table, rows and any leave-one-rate-out refits (a job: those
+    refits are model runs). The result's problem is dropped (the stage has the state's)."""
+    prof, cost = finish_profiles(state, profiles)
+    res = finish_fit(state, prof, seconds=cost["seconds"], evaluations=cost["evaluations"])
+    res.problem = None
+    return res
+
+
+def fit_condition(job: ConditionJob) -> FitResult:
+    """The jobs of one condition run one after the other, in this process: what the stage
+    computes for it, before the bootstrap (a benchmark's unit of work)."""
+    state = condition_optimum(job)
+    inputs = profile_inputs(state)
+    return finish_condition(state, [profile_parameter(inputs, n) for n in profile_names(state)])
 
 
 def bootstrap_chunks(n_boot: int) -> list[list[int]]:
@@ -210,6 +236,12 @@ def main_pressure(conds: Sequence[Condition], card_pressure: float | None) -> fl
     return sorted(top, key=lambda p: (p is None, p))[0]
 
 
+def worker_ready() -> None:
+    """A worker's initializer. Nothing to do: unpickling this reference in a spawned worker
+    imports plyfit.campaign.run and with it the fit engine, scipy and numpy (~1 s), at the
+    pool's start rather than inside the first job."""
+
+
 def run_campaign(campaign: Campaign, *, settings: dict | None = None, workers: int = 1,
                  scheduler: str | None = None, progress: Callable[[str, int, int], None] | None = None,
                  log: Log | None = None) -> CampaignResult:
@@ -220,7 +252,9 @@ def run_campaign(campaign: Campaign, *, settings: dict | None = None, workers: i
     s = {"interlayer_bootstrap": INTERLAYER_BOOTSTRAP, **campaign.fit, **(settings or {})}
     s["free"] = resolve_names(s["free"], base_specs(campaign.card.parameters))
     t0 = time.perf_counter()
-    with open_pool(workers, scheduler=scheduler) as pool:   # workers start while the data load
+    # the workers start, and import this module and everything its jobs need (the
+    # initializer's reference does that), while the data load here
+    with open_pool(workers, scheduler=scheduler, initializer=worker_ready) as pool:
         recs, warnings = load_conditions(campaign)
         warnings = list(campaign.warnings) + warnings
         seconds = {"load": time.perf_counter() - t0}
@@ -234,48 +268,66 @@ def run_campaign(campaign: Campaign, *, settings: dict | None = None, workers: i
 
 
 def _condition_stage(pool, campaign, recs, s, tick, log, warnings, seconds) -> list[FitResult]:
-    """Stage 2: one fit per condition, then its bootstrap chunks (jobs; module docstring)."""
+    """Stage 2: per condition its optimum, then its profiles and bootstrap chunks, then its
+    finish (jobs; module docstring)."""
     t1 = time.perf_counter()
     conds = campaign.conditions
     n = len(conds)
     n_boot = int(s.get("interlayer_bootstrap", INTERLAYER_BOOTSTRAP) or 0)
     chunks = bootstrap_chunks(n_boot)
-    total = n * (1 + len(chunks))
     label = "per-condition fits" + (f" and interlayer bootstraps ({n_boot} h(x))" if chunks else "")
-    tick(label, 0, total)
-    done = [0]
+    count = {"done": 0, "total": n * (2 + len(chunks))}     # optimum, finish, chunks; + profiles
+    tick(label, 0, count["total"])
+    states: dict[int, FitState] = {}
+    profiles: dict[int, list] = {i: [] for i in range(n)}
     boots: dict[int, list] = {i: [] for i in range(n)}
 
+    def finish(i):
+        return Task(("finish", i), finish_condition, (states[i], profiles[i]))
+
     def then(key, value):
-        done[0] += 1
-        i = key[1]
+        count["done"] += 1
+        kind, i = key[0], key[1]
         follow = []
-        if key[0] == "fit":
-            log(f"condition {conds[i].label}: {len(recs[i])} recordings, RMSE {value.rmse_kPa:.3g} kPa"
-                f"{'' if value.converged else ' (NOT CONVERGED)'}, {value.seconds:.1f} s")
+        if kind == "optimum":
+            states[i] = value
+            names = profile_names(value)
+            count["total"] += len(names)
+            log(f"condition {conds[i].label}: {len(recs[i])} recordings, optimum after {value.seconds:.1f} s"
+                f"{'' if value.converged else ' (NOT CONVERGED)'}; {len(names)} profiles to go")
+            inputs = profile_inputs(value) if names else None
+            follow = [Task(("condition_profile", i, nm), profile_parameter, (inputs, nm)) for nm in names]
             if chunks and value.converged:
-                follow = [Task(("bootstrap", i, c), bootstrap_chunk, (value.problem, value.x, n_boot, s["seed"], idx))
-                          for c, idx in enumerate(chunks)]
+                follow += [Task(("bootstrap", i, c), bootstrap_chunk,
+                                (value.run.problem, value.unc["x"], n_boot, s["seed"], idx))
+                           for c, idx in enumerate(chunks)]
             else:
-                done[0] += len(chunks)                  # no bootstrap for this condition
-        else:
+                count["done"] += len(chunks)                # no bootstrap for this condition
+            if not names:
+                follow.append(finish(i))
+        elif kind == "condition_profile":
+            profiles[i].append(value)
+            if len(profiles[i]) == len(profile_names(states[i])):
+                follow = [finish(i)]
+        elif kind == "bootstrap":
             boots[i].append(value)
             if len(boots[i]) == len(chunks):
                 log(f"condition {conds[i].label}: interlayer bootstrap over {n_boot} h(x), "
                     f"{sum(b['seconds'] for b in boots[i]):.1f} s")
-        tick(label, done[0], total)
+        else:
+            log(f"condition {conds[i].label}: RMSE {value.rmse_kPa:.3g} kPa, {value.seconds:.1f} s")
+        tick(label, count["done"], count["total"])
         return follow
 
     order = sorted(range(n), key=lambda i: -len(recs[i]))      # longest first (stable)
-    got = pool.run([Task(("fit", i), fit_condition, (ConditionJob(conds[i].label, conds[i].card, recs[i], s),))
+    got = pool.run([Task(("optimum", i), condition_optimum, (ConditionJob(conds[i].label, conds[i].card, recs[i], s),))
                     for i in order], then)
     results = []
     for i, c in enumerate(conds):
-        res = got[("fit", i)]
+        res = got[("finish", i)]
         parts = [got[("bootstrap", i, k)] for k in range(len(chunks)) if ("bootstrap", i, k) in got]
         if parts:
-            apply_bootstrap(res, res.problem, n_boot, parts)
-        res.problem = None
+            apply_bootstrap(res, states[i].run.problem, n_boot, parts)
         warnings += [f"condition {c.label}: {w}" for w in res.warnings]
         results.append(res)
     seconds["conditions"] = time.perf_counter() - t1
