@@ -27,7 +27,9 @@ for correlated slopes could make a constant parameter Arrhenius). ``--seed-offse
 seeds K+1..K+N (fresh draws). PLYFIT_BENCH_KEEP=DIR pickles each campaign's per-condition
 fits; PLYFIT_BENCH_REPLAY=DIR reuses them (deterministic: the same as refitting) so that a
 change of the law criterion or the joint fit is judged on the same fits in a fraction of
-the time.
+the time; ``--replay-only`` skips the campaigns without a kept file. ``--kind-rule RULE``
+chooses the kinds by plyfit.campaign.laws rule RULE (KIND_RULES; default the package's
+KIND_RULE), e.g. to compare rules on the same kept fits (benchmarks/bench_kind_rule.py).
 
 Speed: the shipped sample campaign (33 recordings, default settings), serial and with
 2 workers; the documents must agree apart from date/command/execution. The machine is
@@ -130,7 +132,7 @@ def _replayed(camp, kept: Path, settings=None):
 def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settings=None) -> dict:
     """Generate and fit one campaign; the score of the study (module docstring)."""
     from plyfit.campaign.joint import energy_name
-    from plyfit.campaign.laws import select_laws
+    from plyfit.campaign.laws import rule_quantiles, select_laws
     truth = SCENARIOS[scenario]
     path = mcd.write_campaign(folder, seed=seed, plan=plan, fit_block=fit_block,
                               generator=independent_generator(scenario), name=f"bench {scenario} seed {seed}")
@@ -140,6 +142,8 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
               if os.environ.get("PLYFIT_BENCH_REPLAY") else None)
     if replay is not None and replay.is_file():
         out = _replayed(camp, replay, settings)
+    elif os.environ.get("PLYFIT_BENCH_REPLAY_ONLY"):
+        return None
     else:
         out = run_campaign(camp, settings=settings)
     seconds = time.perf_counter() - t0
@@ -170,7 +174,8 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
         for tag_, ev, kinds in (("total", laws[n]["evidence"], {k: laws[k]["kind"] for k in truth}),
                                 ("statistical", ev_before[n], {k: before[k].kind for k in truth})):
             e_hat, se = ev.get("activation_energy_J_mol"), ev.get("activation_energy_se_J_mol")
-            ok = kinds[n] == "arrhenius" and e_hat is not None and se is not None and abs(e_hat - E) <= 1.96 * se
+            q = rule_quantiles(ev.get("kind_rule", "inflate"), ev.get("scale_dof"))[0]
+            ok = kinds[n] == "arrhenius" and e_hat is not None and se is not None and abs(e_hat - E) <= q * se
             e_gls.setdefault(n, {})[tag_] = bool(ok)
     # the Arrhenius alternative of every parameter (whatever kind was chosen): is the truth --
     # 0 for a constant parameter -- inside its 95 % interval? Interval honesty apart from selection.
@@ -181,7 +186,7 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
             E = law.activation_energy_J_mol if law.kind == "arrhenius" else 0.0
             lo, hi = a_["activation_energy_ci95"]
             alt[n] = {"E": a_["activation_energy_J_mol"], "ci95": [lo, hi], "z": a_["slope_z"],
-                      "truth": E, "inside": bool(lo <= E <= hi)}
+                      "q": a_.get("quantile", 1.96), "truth": E, "inside": bool(lo <= E <= hi)}
     share = next((laws[n]["evidence"].get("between_conditions") for n in truth), None)
     rows = []
     for h in doc["held_out"]:
@@ -189,7 +194,8 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
                      "ratio_to_fitted": h["rmse_kPa_predicted"] / h["rmse_kPa_fitted"]})
     kinds = {n: laws[n]["kind"] for n in truth}
     kinds_before = {n: before[n].kind for n in truth}
-    return {"scenario": scenario, "seed": seed, "kinds": kinds, "kinds_before": kinds_before,
+    rule = laws[names[0]]["evidence"].get("kind_rule", "inflate")
+    return {"scenario": scenario, "seed": seed, "kind_rule": rule, "kinds": kinds, "kinds_before": kinds_before,
             "kinds_ok": all(kinds[n] == law.kind for n, law in truth.items()),
             "kinds_ok_before": all(kinds_before[n] == law.kind for n, law in truth.items()),
             "E_inside": e_in, "E_inside_statistical": e_in_stat, "E_inside_gls": e_gls,
@@ -226,6 +232,8 @@ def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0) 
                 r = one(sc, seed, tmp)
             finally:
                 shutil.rmtree(tmp, ignore_errors=True)
+            if r is None:                 # --replay-only and no kept fits
+                continue
             rows.append(r)
             with results_path.open("a") as fh:
                 fh.write(json.dumps(r) + "\n")
@@ -257,9 +265,9 @@ def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0) 
         for label, sel in (("Arrhenius", lambda a: a["truth"] != 0), ("constant (E = 0)", lambda a: a["truth"] == 0)):
             sub = [a for a in alts if sel(a)]
             k = sum(a["inside"] for a in sub)
-            sig = sum(abs(a["z"]) > 1.96 for a in sub)
+            sig = sum(abs(a["z"]) > a.get("q", 1.96) for a in sub)
             print(f"           all-Arrhenius alternative, truly {label}: truth inside the 95 % interval {k}/{len(sub)} "
-                  f"{w(k, len(sub))}; slope significant (|z| > 1.96) {sig}/{len(sub)} {w(sig, len(sub))}")
+                  f"{w(k, len(sub))}; slope significant (|z| > its 5 % point) {sig}/{len(sub)} {w(sig, len(sub))}")
         for n in dict.fromkeys(k for r in rows for k in r.get("alternative", {})):
             sub = [r["alternative"][n] for r in rows if n in r.get("alternative", {})]
             hw = [0.5 * (a["ci95"][1] - a["ci95"][0]) / 1e3 for a in sub]
@@ -480,6 +488,9 @@ def main() -> None:
     ap.add_argument("--coverage", type=int, default=0, help="seeds per scenario")
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
     ap.add_argument("--seed-offset", type=int, default=0, help="seeds offset+1 .. offset+N (fresh draws)")
+    ap.add_argument("--kind-rule", default=None, help="plyfit.campaign.laws kind rule (KIND_RULES)")
+    ap.add_argument("--replay-only", action="store_true",
+                    help="with PLYFIT_BENCH_REPLAY: skip the campaigns without kept fits")
     ap.add_argument("--results", type=Path, default=ROOT / "benchmarks" / "results" / "campaign_coverage.jsonl")
     ap.add_argument("--speed", action="store_true")
     ap.add_argument("--workers", type=int, default=2)
@@ -488,6 +499,14 @@ def main() -> None:
                     help="one job alone vs two copies at once (what two workers can give on this machine)")
     a = ap.parse_args()
     print(f"plyfit campaign benchmark; cpu count {os.cpu_count()}", flush=True)
+    import plyfit.campaign.laws as laws_mod
+    if a.kind_rule:
+        if a.kind_rule not in laws_mod.KIND_RULES:
+            ap.error(f"--kind-rule: expected one of {', '.join(laws_mod.KIND_RULES)}")
+        laws_mod.KIND_RULE = a.kind_rule
+    if a.replay_only:
+        os.environ["PLYFIT_BENCH_REPLAY_ONLY"] = "1"
+    print(f"kind rule: {laws_mod.KIND_RULE}", flush=True)
     if a.coverage:
         print(f"coverage: plan {PLAN}; {FIT.strip()}", flush=True)
     if a.coverage:

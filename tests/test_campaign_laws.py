@@ -367,3 +367,94 @@ def test_independent_share_follows_the_scatter_between_conditions():
     assert _slopes(on_line, temps, {})[0]["between_conditions"]["tau2"] == 0.0
     two = _with_bootstrap(_exact_results(temps[:2], [0.0, -2000.0, -1000.0, 0.0], se, 0.0)[0], [common] * 2)
     assert _slopes(two, temps[:2], {})[0]["between_conditions"]["tau2"] == 1.0
+
+
+def test_rule_quantiles_by_hand():
+    """The 5 % points of the kind rules: Student-t with 2 dof in closed form,
+    q = (2p - 1) sqrt(2 / (4 p (1 - p))) at p = 0.975, and F(2, 2) with cdf x / (1 + x), so
+    2 F_0.95(2, 2) = 2 * 19; 4 dof from the t table (2.7764) and F(2, 4) = 2 (0.05^(-1/2) - 1)
+    = 6.9443 (F(2, n) survival (1 + 2x/n)^(-n/2)); Sigma taken as known: 1.96 and
+    chi2_2 = -2 ln 0.05."""
+    from plyfit.campaign.laws import rule_quantiles
+    p = 0.975
+    q2, f2 = rule_quantiles("birge", 2)
+    assert q2 == pytest.approx((2 * p - 1) * math.sqrt(2 / (4 * p * (1 - p))), rel=1e-9)
+    assert f2 == pytest.approx(2 * 19.0, rel=1e-9)
+    q4, f4 = rule_quantiles("birge_full", 4)
+    assert q4 == pytest.approx(2.7764, abs=1e-4)
+    assert f4 == pytest.approx(2 * 2 * (0.05 ** -0.5 - 1), rel=1e-9)
+    for rule, dof in (("inflate", 4), ("birge", None), ("birge", 0)):
+        z, c2 = rule_quantiles(rule, dof)
+        assert z == pytest.approx(1.959964, abs=1e-6) and c2 == pytest.approx(-2 * math.log(0.05), rel=1e-9)
+
+
+def _drawn_results(truth, temps, se_true, se_reported, rng):
+    """'Fits' scattered with standard errors se_true about the truth, reporting se_reported
+    (their covariance known only up to a scale when the two differ), uncorrelated."""
+    out = []
+    q = 1.96
+    for t in temps:
+        x = np.log([truth[n].at(t) for n in NAMES]) + np.asarray(se_true) * rng.standard_normal(4)
+        v = dict(zip(NAMES, np.exp(x)))
+        out.append(SimpleNamespace(
+            values=v, free=list(NAMES), settings={"t_quantile": q}, covariance_x=np.diag(np.square(se_reported)),
+            ci95={n: (v[n] * math.exp(-q * s), v[n] * math.exp(q * s)) for n, s in zip(NAMES, se_reported)},
+            ci95_open={n: (False, False) for n in NAMES}, stderr={n: None for n in NAMES},
+            identifiable={n: True for n in NAMES}))
+    return out
+
+
+TRUTH_KMIN_A = {"G_Pa": TemperatureLaw("constant", 500, 385, 0), "m": TemperatureLaw("constant", 1.95, 385, 0),
+                "k_min_per_s": TemperatureLaw("arrhenius", 0.75, 385, 80e3),
+                "a": TemperatureLaw("arrhenius", 4.6, 385, 50e3)}
+
+
+def test_birge_rules_are_scale_invariant_and_inflate_is_not():
+    """The same per-condition values with their covariance multiplied by 4 (intervals twice as
+    wide): the Birge-scaled rules choose the same kinds with the same slope t (Sigma known up to
+    a scale), the current rule does not in every draw (it makes slopes constant that it kept)."""
+    temps = (360.0, 375.0, 390.0, 405.0)
+    se = [0.02, 0.15, 0.2, 0.04]
+    rng = np.random.default_rng(7)
+    changed = 0
+    for _ in range(12):
+        state = rng.bit_generator.state
+        narrow = _drawn_results(TRUTH_KMIN_A, temps, se, se, rng)
+        rng.bit_generator.state = state
+        wide = _drawn_results(TRUTH_KMIN_A, temps, se, 2 * np.asarray(se), rng)
+        assert all(w.values == n.values for w, n in zip(wide, narrow))
+        for rule in ("birge", "birge_full"):
+            l1, e1 = select_laws(narrow, temps, NAMES, {}, 385.0, rule=rule)
+            l2, e2 = select_laws(wide, temps, NAMES, {}, 385.0, rule=rule)
+            assert [l1[n].kind for n in NAMES] == [l2[n].kind for n in NAMES], rule
+            for n in NAMES:
+                assert e1[n]["slope_z"] == pytest.approx(e2[n]["slope_z"], rel=1e-8), (rule, n)
+        k1 = [v.kind for v in select_laws(narrow, temps, NAMES, {}, 385.0, rule="inflate")[0].values()]
+        k2 = [v.kind for v in select_laws(wide, temps, NAMES, {}, 385.0, rule="inflate")[0].values()]
+        changed += k1 != k2
+    assert changed >= 1
+
+
+def test_birge_rule_has_its_size_whatever_the_scale():
+    """One free slope (a; the others given constant) truly zero, the conditions scattering 0.3
+    of their reported standard errors: the Birge-scaled t test on 12 - 5 = 7 dof makes a
+    Arrhenius in 5 % of the draws (exact: Sigma known up to a scale); the current rule, judging
+    the too-wide Sigma against 1.96, almost never; the scaled slope judged against 1.96 instead
+    of t_7 would be P(|t_7| > 1.96) = 9 %."""
+    from scipy import stats
+    temps = (370.0, 385.0, 400.0)
+    se = np.array([0.02, 0.15, 0.2, 0.04])
+    truth = dict(TRUTH_KMIN_A, k_min_per_s=TemperatureLaw("constant", 0.75, 385, 0),
+                 a=TemperatureLaw("constant", 4.6, 385, 0))
+    forced = {"G_Pa": "constant", "k_min_per_s": "constant", "m": "constant"}
+    rng = np.random.default_rng(2024)
+    n, hits = 600, {"birge": 0, "inflate": 0}
+    for _ in range(n):
+        res = _drawn_results(truth, temps, 0.3 * se, se, rng)
+        for rule in hits:
+            laws, ev = select_laws(res, temps, NAMES, forced, 385.0, rule=rule)
+            hits[rule] += laws["a"].kind == "arrhenius"
+            assert ev["a"]["step"] == 0 and ev["a"].get("scale_dof") == (7 if rule == "birge" else None)
+    assert 2 * stats.t.sf(1.96, 7) > 0.085
+    assert 0.03 < hits["birge"] / n < 0.07, hits
+    assert hits["inflate"] / n < 0.01, hits

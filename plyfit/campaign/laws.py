@@ -111,7 +111,7 @@ CHI2_2DOF_5PCT = float(_stats.chi2.ppf(0.95, 2))   # 5.99: joint test of two slo
 # keep a constant G Arrhenius (seen on tests/test_campaign.py's tiny campaign).
 JOINT_PAIRS = frozenset({frozenset(("k_min_per_s", "a"))})
 SHIFT_LIMIT = 1.0  # a partner significant alone holds j when j's removal moves it by more (its se)
-CRITERION = ("backward elimination at the 5 % level: all parameters Arrhenius (given kinds fixed), "
+_CRITERION_INFLATE = ("backward elimination at the 5 % level: all parameters Arrhenius (given kinds fixed), "
              "then the parameter with the smallest |slope z| of ln p against 1/T is made constant while "
              "|z| <= 1.96, except that a slope of k_min or a is held while the pair is jointly significant "
              "(Wald chi2, 2 dof, 5 %) and the other is not significant alone or would move by more than one "
@@ -119,6 +119,26 @@ CRITERION = ("backward elimination at the 5 % level: all parameters Arrhenius (g
              "generalised least squares with the conditions' covariances "
              "(statistical + interlayer bootstrap, a share tau2 of it each condition's own and the rest "
              "common to all conditions, tau2 by Paule-Mandel), se inflated by the Birge ratio when > 1")
+
+
+# The kind rules (how the slopes' standard errors are scaled and what they are judged against;
+# module docstring, "Other rules measured"). ``inflate`` is plyfit campaign's; the others were
+# measured against it (benchmarks/bench_kind_rule.py) and are kept for that comparison.
+KIND_RULES = ("inflate", "inflate_t", "birge", "birge_full")
+KIND_RULE = "inflate"
+_SCALED = ("; the slopes' standard errors scaled by the Birge ratio of {which} in both directions and judged "
+           "against Student-t on its degrees of freedom (the pair's Wald chi2 against 2 F(2, dof)); "
+           "1.96 and 5.99 with the covariances as given when there is no degree of freedom")
+CRITERIA = {"inflate": _CRITERION_INFLATE,
+            "inflate_t": _CRITERION_INFLATE.replace(
+                "se inflated by the Birge ratio when > 1",
+                "se inflated by the Birge ratio when > 1 and then judged against Student-t on the GLS dof "
+                "(2 F(2, dof) for the pair)"),
+            "birge": _CRITERION_INFLATE.split("; generalised least squares")[0] + _SCALED.format(
+                which="the GLS in use"),
+            "birge_full": _CRITERION_INFLATE.split("; generalised least squares")[0] + _SCALED.format(
+                which="the all-Arrhenius GLS")}
+CRITERION = CRITERIA[KIND_RULE]
 
 
 @dataclass(frozen=True)
@@ -437,12 +457,15 @@ def law_design(x: float, names: Sequence[str], slopes: Sequence[int]) -> np.ndar
     return A
 
 
-def gls_stacked(theta: np.ndarray, W: np.ndarray, xs: Sequence[float], p: int, slopes: Sequence[int]) -> dict:
+def gls_stacked(theta: np.ndarray, W: np.ndarray, xs: Sequence[float], p: int, slopes: Sequence[int],
+                scale: float | str | None = None) -> dict:
     """theta_c = alpha + beta x_c (beta_j free for j in ``slopes``) by GLS on the stacked
     vector with the full weight matrix W (conditions may be correlated; independent conditions
     give a block-diagonal W). Returns alpha, beta (full length, 0 where fixed), their standard
-    errors (Birge-inflated when the ratio exceeds 1), chi2, dof, the Birge ratio, the gain K
-    (u = K theta) and the slopes' covariance."""
+    errors, chi2, dof, the Birge ratio, the gain K (u = K theta), the slopes' covariance and
+    the factor ``scale`` applied to the standard errors: ``None``, the Birge ratio when it
+    exceeds 1 (else 1); ``"birge"``, the Birge ratio in both directions (Sigma known up to a
+    scale; 1 without degrees of freedom); a number, that number."""
     S = list(slopes)
     k = p + len(S)
     A = np.vstack([law_design(x, range(p), S) for x in xs])
@@ -452,8 +475,13 @@ def gls_stacked(theta: np.ndarray, W: np.ndarray, xs: Sequence[float], p: int, s
     r = theta - A @ u
     chi2 = float(r @ W @ r)
     dof = int(np.count_nonzero(np.any(W != 0, axis=1))) - k
-    birge = math.sqrt(chi2 / dof) if dof > 0 else None
-    infl = max(1.0, birge) if birge is not None else 1.0
+    birge = math.sqrt(max(chi2, 0.0) / dof) if dof > 0 else None
+    if scale is None:
+        infl = max(1.0, birge) if birge is not None else 1.0
+    elif scale == "birge":
+        infl = birge if birge is not None else 1.0
+    else:
+        infl = float(scale)
     beta = np.zeros(p)
     beta_se = np.full(p, np.nan)
     beta[S] = u[p:]
@@ -461,7 +489,7 @@ def gls_stacked(theta: np.ndarray, W: np.ndarray, xs: Sequence[float], p: int, s
     alpha_se = np.sqrt(np.maximum(np.diag(cov)[:p], 0.0)) * infl
     return {"alpha": u[:p], "alpha_se": alpha_se, "beta": beta, "beta_se": beta_se, "chi2": chi2,
             "dof": dof, "birge_ratio": birge, "determined": np.diag(N)[:p] > 0, "K": cov @ A.T @ W,
-            "cov_slopes": cov[p:, p:] * infl * infl}
+            "cov_slopes": cov[p:, p:] * infl * infl, "scale": infl}
 
 
 def pivot_stacked(st: dict, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray, float | None]:
@@ -534,7 +562,8 @@ def _partners(S: Sequence[int], j: int, names: Sequence[str], joint_rule: bool) 
 
 
 def _held_by_partner(fitg: dict, S: Sequence[int], j: int, joint_rule: bool, z: dict,
-                     names: Sequence[str], record: dict) -> bool:
+                     names: Sequence[str], record: dict, q: tuple[float, float] = (Z_CRITICAL, CHI2_2DOF_5PCT)
+                     ) -> bool:
     """True when slope j, not significant alone, and its partner are jointly significant and
     the partner is not significant alone or would be moved by j's removal (the joint rule of
     the module docstring).
@@ -545,7 +574,8 @@ def _held_by_partner(fitg: dict, S: Sequence[int], j: int, joint_rule: bool, z: 
     partner then carries j's share with an interval that excludes the truth (measured on the
     shipped sample campaign: a's slope alone z = -13.8, E 101 +- 14 kJ/mol against the true
     50, after k_min, z = 1.94, was made constant). Jointly significant: the Wald
-    chi2 = b^T C^-1 b of the two slopes above its 5 % point with 2 dof (5.99). The data then
+    chi2 = b^T C^-1 b of the two slopes above ``q[1]`` (the rule's 5 % point: 2 F(2, dof) with
+    the scale estimated, 5.99 with 2 dof when taken as known). The data then
     say that one of the two depends on temperature but not which (k_min and a through
     Eq. 10, k_max = k_min + a V^m, of Pierik et al. 2024), and making either constant would
     hand its share to the other with an interval that no longer holds the truth.
@@ -564,42 +594,87 @@ def _held_by_partner(fitg: dict, S: Sequence[int], j: int, joint_rule: bool, z: 
             continue
         rho = _slope_correlation(fitg, S, j, other)
         shift = abs(rho) * z[j]
-        if chi2 > CHI2_2DOF_5PCT and (z.get(other, math.inf) <= Z_CRITICAL or shift > SHIFT_LIMIT):
+        if chi2 > q[1] and (z.get(other, math.inf) <= q[0] or shift > SHIFT_LIMIT):
             record["held_with"] = {"parameter": names[other], "slope_correlation": rho,
-                                   "joint_chi2": chi2, "joint_p_value": float(_stats.chi2.sf(chi2, 2)),
+                                   "joint_chi2": chi2, "joint_p_value": _pair_p(chi2, fitg.get("test_dof")),
                                    "partner_shift_se": shift}
             return True
     return False
 
 
-def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Sequence[str],
-                forced: dict[str, str], reference_temperature_C: float, *, total: bool = True,
-                joint_rule: bool = True) -> tuple[dict, dict]:
-    """Laws (GLS start values) and evidence of the parameters ``names`` (module docstring);
-    ``total`` False leaves the interlayer part out of the conditions' covariance;
-    ``joint_rule`` False makes no slope of k_min and a held by the other
-    (:func:`_held_by_partner`)."""
-    xs = inverse_offsets(temperatures_C, reference_temperature_C)
-    st = stacked_covariance(results, names, total, xs=xs)
+def rule_quantiles(rule: str, dof: int | None) -> tuple[float, float]:
+    """The 5 % points (|slope z|, Wald chi2 of a pair) of kind rule ``rule`` on ``dof``
+    degrees of freedom of the scale: Student-t and 2 F(2, dof) when Sigma was scaled by an
+    estimate on dof degrees of freedom, 1.96 and chi2_2 5.99 for ``"inflate"`` or ``dof`` None
+    (Sigma taken as known)."""
+    if rule == "inflate" or not dof or dof <= 0:
+        return Z_CRITICAL, CHI2_2DOF_5PCT
+    return float(_stats.t.ppf(0.975, dof)), float(2.0 * _stats.f.ppf(0.95, 2, dof))
+
+
+def _pair_p(chi2: float, dof: int | None) -> float:
+    return float(_stats.f.sf(chi2 / 2.0, 2, dof)) if dof else float(_stats.chi2.sf(chi2, 2))
+
+
+def _rule_gls(theta, W, xs, p, S, rule: str, full: dict | None) -> dict:
+    """The GLS of slopes S with the standard errors of kind rule ``rule`` (module docstring):
+    ``"inflate"``, the Birge ratio of this GLS when above 1; ``"inflate_t"``, the same, tested
+    on this GLS's dof when it inflated; ``"birge"``, the Birge ratio of
+    this GLS in both directions, tested on its dof; ``"birge_full"``, that of the all-Arrhenius
+    GLS ``full`` on its dof. ``test_dof``: the dof of the scale (None: Sigma taken as known)."""
+    if rule in ("inflate", "inflate_t"):
+        g = gls_stacked(theta, W, xs, p, S)
+        g["test_dof"] = g["dof"] if rule == "inflate_t" and g["scale"] > 1.0 else None
+    elif rule == "birge":
+        g = gls_stacked(theta, W, xs, p, S, scale="birge")
+        g["test_dof"] = g["dof"] if g["dof"] > 0 else None
+    elif rule == "birge_full":
+        ok = full is not None and full["dof"] > 0
+        g = gls_stacked(theta, W, xs, p, S, scale=full["birge_ratio"] if ok else 1.0)
+        g["test_dof"] = full["dof"] if ok else None
+    else:
+        raise ValueError(f"unknown kind rule {rule!r}; expected one of {', '.join(KIND_RULES)}")
+    return g
+
+
+def _slope_z(fitg: dict, j: int) -> float:
+    b, se = float(fitg["beta"][j]), float(fitg["beta_se"][j])
+    if se > 0:
+        return abs(b) / se
+    return math.inf if b != 0 else 0.0       # a scale estimated as 0: exact lines
+
+
+def eliminate(theta: np.ndarray, W: np.ndarray, xs: Sequence[float], names: Sequence[str],
+              forced: dict[str, str], *, joint_rule: bool = True, rule: str | None = None) -> dict:
+    """Backward elimination of the slopes (the criterion of the module docstring) on stacked
+    per-condition estimates ``theta`` (ln p, a as a_p; C p) with weights W (Sigma^-1, zero
+    rows for uninformative entries), x_c = 1/T_c - 1/T_ref [1/K] in ``xs``.
+
+    Returns ``slopes`` (indices of the Arrhenius parameters), ``steps`` (per index: its slope
+    record in the last GLS that had it free, the step it was made constant at, the partner
+    that held it), ``fit`` (the GLS of the chosen slopes), ``all_arrhenius`` (the GLS with
+    every slope free, under the rule's scale; None with fewer than two temperatures) and
+    ``rule``."""
+    rule = rule or KIND_RULE
     p = len(names)
-    theta_t, sigma_t, v_pivot = pivot_stacked(st, names)
-    W_t = _weights(sigma_t, st["informative"])
-    n_temps = len({round(t, 6) for t in temperatures_C})
-    alternative = gls_stacked(theta_t, W_t, xs, p, list(range(p))) if n_temps >= 2 else None
+    n_temps = len({round(float(x), 12) for x in xs})
+    full = gls_stacked(theta, W, xs, p, list(range(p)), scale="birge") if n_temps >= 2 else None
+    all_arr = _rule_gls(theta, W, xs, p, list(range(p)), rule, full) if n_temps >= 2 else None
     free_kind = [j for j, n in enumerate(names) if n not in forced]
     S = [j for j, n in enumerate(names) if forced.get(n, "arrhenius") == "arrhenius"] if n_temps >= 2 else []
     steps: dict[int, dict] = {}
     step = 0
     while True:
-        fitg = gls_stacked(theta_t, W_t, xs, p, S)
+        fitg = _rule_gls(theta, W, xs, p, S, rule, full)
         cand = [j for j in S if j in free_kind]
         if not cand:
             break
-        z = {j: abs(fitg["beta"][j] / fitg["beta_se"][j]) if fitg["beta_se"][j] > 0 else 0.0 for j in cand}
+        q = rule_quantiles(rule, fitg["test_dof"])
+        z = {j: _slope_z(fitg, j) for j in cand}
         for j in cand:
             steps[j] = _slope_record(fitg, j, step)
-        removable = [j for j in cand if z[j] <= Z_CRITICAL
-                     and not _held_by_partner(fitg, S, j, joint_rule, z, names, steps[j])]
+        removable = [j for j in cand if z[j] <= q[0]
+                     and not _held_by_partner(fitg, S, j, joint_rule, z, names, steps[j], q)]
         if not removable:
             break
         # a slope of the pair is judged with its partner last: first the others go (their
@@ -609,9 +684,40 @@ def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Seque
         steps[weakest]["made_constant_at_step"] = step
         S = [j for j in S if j != weakest]
         step += 1
+    return {"slopes": S, "steps": steps, "fit": fitg, "all_arrhenius": all_arr, "rule": rule}
+
+
+def select_kinds(st: dict, xs: Sequence[float], names: Sequence[str], forced: dict[str, str], *,
+                 joint_rule: bool = True, rule: str | None = None) -> dict:
+    """:func:`eliminate` on the stacked covariance ``st`` (:func:`stacked_covariance`, or any
+    dict with its ``theta``, ``sigma``, ``informative``, ``p`` and ``n_conditions``), a tested
+    at its pivot velocity (:func:`pivot_stacked`); adds ``pivot_velocity_mm_s``."""
+    theta_t, sigma_t, v_pivot = pivot_stacked(st, names)
+    out = eliminate(theta_t, _weights(sigma_t, st["informative"]), xs, names, forced,
+                    joint_rule=joint_rule, rule=rule)
+    out["pivot_velocity_mm_s"] = v_pivot
+    return out
+
+
+def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Sequence[str],
+                forced: dict[str, str], reference_temperature_C: float, *, total: bool = True,
+                joint_rule: bool = True, rule: str | None = None) -> tuple[dict, dict]:
+    """Laws (GLS start values) and evidence of the parameters ``names`` (module docstring);
+    ``total`` False leaves the interlayer part out of the conditions' covariance;
+    ``joint_rule`` False makes no slope of k_min and a held by the other
+    (:func:`_held_by_partner`); ``rule`` one of :data:`KIND_RULES` (None: :data:`KIND_RULE`)."""
+    xs = inverse_offsets(temperatures_C, reference_temperature_C)
+    st = stacked_covariance(results, names, total, xs=xs)
+    p = len(names)
+    sel = select_kinds(st, xs, names, forced, joint_rule=joint_rule, rule=rule)
+    S, steps, fitg, alternative, v_pivot = (sel["slopes"], sel["steps"], sel["fit"], sel["all_arrhenius"],
+                                            sel["pivot_velocity_mm_s"])
+    n_temps = len({round(t, 6) for t in temperatures_C})
     theta = st["theta"]
     if v_pivot is not None:   # the start values of the chosen laws in the card's basis (a, m)
-        fitg = gls_stacked(theta, _weights(st["sigma"], st["informative"]), xs, p, S)
+        fitg = gls_stacked(theta, _weights(st["sigma"], st["informative"]), xs, p, S,
+                           scale=None if sel["rule"] == "inflate" else sel["fit"]["scale"])
+        fitg["test_dof"] = sel["fit"]["test_dof"]
     laws, evidence = {}, {}
     C = st["n_conditions"]
     for j, n in enumerate(names):
@@ -622,7 +728,7 @@ def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Seque
             law = TemperatureLaw("arrhenius", value, reference_temperature_C, float(-R_GAS * fitg["beta"][j]))
         else:
             law = TemperatureLaw("constant", value, reference_temperature_C)
-        ev = {"criterion": CRITERION, "chosen_by": "campaign file" if n in forced else "evidence",
+        ev = {"criterion": CRITERIA[sel["rule"]], "chosen_by": "campaign file" if n in forced else "evidence",
               "n_conditions": len(results), "birge_ratio_final": fitg["birge_ratio"],
               "dof_final": fitg["dof"],
               "covariance": ("statistical + interlayer bootstrap (a share tau2 each condition's own, the rest "
@@ -630,9 +736,10 @@ def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Seque
               "between_conditions": st["between_conditions"] if st["bootstrap"] else None}
         if alternative is not None and alternative["beta_se"][j] > 0:
             b, se = float(alternative["beta"][j]), float(alternative["beta_se"][j])
+            q = rule_quantiles(sel["rule"], alternative["test_dof"])[0]
             ev["arrhenius_alternative"] = {
                 "activation_energy_J_mol": -R_GAS * b,
-                "activation_energy_ci95": [-R_GAS * (b + Z_CRITICAL * se), -R_GAS * (b - Z_CRITICAL * se)],
+                "activation_energy_ci95": [-R_GAS * (b + q * se), -R_GAS * (b - q * se)],
                 "slope_z": b / se,
                 "model": "every parameter Arrhenius (GLS of the conditions' values; a as a_p at the pivot "
                          "velocity when m is free): the activation energy this parameter would have, whatever "
@@ -641,6 +748,11 @@ def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Seque
             ev["tested_as"] = f"a_p = a V_p^m at the pivot velocity V_p = {v_pivot:.4g} mm/s"
             ev["pivot_velocity_mm_s"] = v_pivot
         ev.update(steps.get(j, _slope_record(fitg, j, None) if j in S else {}))
+        if sel["rule"] != "inflate":       # a measured rule (KIND_RULES): what it scaled and judged by
+            ev["kind_rule"] = sel["rule"]
+            if "arrhenius_alternative" in ev:
+                ev["arrhenius_alternative"].update(quantile=q, scale=alternative["scale"],
+                                                   scale_dof=alternative["test_dof"])
         if n_temps < 2:
             ev["note"] = "a single temperature: constant"
         ev["univariate"] = {k: v for k, v in regression(points_of(results, temperatures_C, n),
@@ -650,8 +762,15 @@ def select_laws(results: Sequence, temperatures_C: Sequence[float], names: Seque
 
 
 def _slope_record(fitg: dict, j: int, step) -> dict:
+    """The slope test of parameter j in GLS ``fitg``: z (a Student-t statistic on ``scale_dof``
+    degrees of freedom when the scale was estimated), its p-value, E and its se."""
     b, se = float(fitg["beta"][j]), float(fitg["beta_se"][j])
     z = b / se if se > 0 else 0.0
-    return {"slope_z": z, "p_value": float(2.0 * _stats.norm.sf(abs(z))), "step": step,
-            "activation_energy_J_mol": -R_GAS * b, "activation_energy_se_J_mol": R_GAS * se,
-            "birge_ratio": fitg["birge_ratio"], "made_constant_at_step": None}
+    dof = fitg.get("test_dof")
+    p = float(2.0 * (_stats.t.sf(abs(z), dof) if dof else _stats.norm.sf(abs(z))))
+    out = {"slope_z": z, "p_value": p, "step": step,
+           "activation_energy_J_mol": -R_GAS * b, "activation_energy_se_J_mol": R_GAS * se,
+           "birge_ratio": fitg["birge_ratio"], "made_constant_at_step": None}
+    if dof is not None:
+        out["scale_dof"] = dof
+    return out
