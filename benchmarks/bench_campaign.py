@@ -259,7 +259,7 @@ def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0) 
           f"{kb}/{len(rows)} {w(kb, len(rows))})")
     print(f"           E inside the joint fit's 95 % interval: total {k1}/{n1} {w(k1, n1)}; its statistical part "
           f"alone {k2}/{n2} {w(k2, n2)}")
-    print(f"           E inside the law-stage GLS 1.96 se (kind right): total {kg1}/{ng1}; statistical only {kg2}/{ng2}")
+    print(f"           E inside the law-stage GLS interval (kind right): total {kg1}/{ng1}; statistical only {kg2}/{ng2}")
     alts = [a for r in rows for a in r.get("alternative", {}).values()]
     if alts:
         for label, sel in (("Arrhenius", lambda a: a["truth"] != 0), ("constant (E = 0)", lambda a: a["truth"] == 0)):

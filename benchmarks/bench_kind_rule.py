@@ -1,7 +1,10 @@
 """Size and power of `plyfit campaign`'s kind rules on exact GLS draws, and what the kept campaigns say.
 
-    nice -n 15 python benchmarks/bench_kind_rule.py                       # ~3-6 min on 2 shared cores
+    nice -n 15 python benchmarks/bench_kind_rule.py --by-dof      # ~2 min; benchmarks/results/kind_rule_mc.txt
     nice -n 15 python benchmarks/bench_kind_rule.py --draws 40 --seed 1 --kept /tmp/c2/keep /tmp/s18/keep_fresh
+
+The kept fits are not in the repository: ``PLYFIT_BENCH_KEEP=DIR python
+benchmarks/bench_campaign.py --coverage N`` writes them (about 2 min a campaign).
 
 Setup. The conditions' covariances Sigma (statistical + interlayer bootstrap at the campaign's
 tau2, as :func:`plyfit.campaign.laws.stacked_covariance` builds them), the informative entries
@@ -23,7 +26,9 @@ velocity, the k_min-a joint rule) under each rule of --rules:
   on that GLS's dof, the pair's Wald chi2 against 2 F(2, dof) (exact under "Sigma known up to
   a scale" whatever the scale: the residuals of a model that holds the truth are independent
   of its slopes); 1.96 / 5.99 with Sigma as given when dof = 0;
-* ``birge_full``: the same with the scale and dof of the all-Arrhenius GLS at every step.
+* ``birge_full``: the same with the scale and dof of the all-Arrhenius GLS at every step;
+* ``inflate_t``: ``inflate``, but a slope whose GLS inflated (B > 1) is judged against
+  Student-t on that GLS's dof (2 F(2, dof) for the pair).
 
 The same normal deviates serve every rule and scale (common random numbers), seeded by --seed.
 Printed per cell (truth set, c, rule): per parameter the rate of "Arrhenius" among the draws in
@@ -152,6 +157,29 @@ def rates(recs, truth_set: str, scales, rules, split_dof: bool = False) -> None:
                       + f"  {_rate(right, len(rs))} ({len(rs)})")
 
 
+def single_test_power(dofs=(1, 2, 3, 4, 8, 16), effects=(2.0, 3.0, 4.0), scales=(0.5, 1.0)) -> None:
+    """Power of ONE slope test, exact (no draws): effect delta = true slope / its true se (c times
+    the reported one), the residual chi2 on dof independent of the slope. ``inflate``: |z| > 1.96
+    max(1, B) with z = c (delta + Z), B = c sqrt(chi2_dof / dof), by quadrature over chi2;
+    ``birge``: the noncentral t, P(|T_dof(delta)| > t_0.975(dof)) whatever c."""
+    from scipy import integrate, stats
+    print("\none slope test, exact: power (%) at effect delta = slope / true se; size at delta = 0")
+    print(f"{'dof':>4s} {'t_0.975':>8s}  " + "  ".join(f"c={c:g} delta={d:g} inflate/birge".rjust(30)
+                                                     for c in scales for d in (0.0,) + tuple(effects)))
+    for dof in dofs:
+        qt = stats.t.ppf(0.975, dof)
+        cells = []
+        for c in scales:
+            for d in (0.0,) + tuple(effects):
+                def rej(v, c=c, d=d):
+                    k = 1.96 * max(1.0, c * math.sqrt(v / dof)) / c
+                    return (stats.norm.sf(k - d) + stats.norm.cdf(-k - d)) * stats.chi2.pdf(v, dof)
+                p_inf = integrate.quad(rej, 0, np.inf, limit=200)[0]
+                p_t = stats.nct.sf(qt, dof, d) + stats.nct.cdf(-qt, dof, d)
+                cells.append(f"{100 * p_inf:5.1f} / {100 * p_t:5.1f}".rjust(30))
+        print(f"{dof:4d} {qt:8.3f}  " + "  ".join(cells))
+
+
 def observed(camps) -> None:
     """What the kept campaigns' own fits say (module docstring)."""
     err = {n: [] for n in NAMES}
@@ -179,7 +207,7 @@ def main() -> None:
     ap.add_argument("--kept", nargs="+", type=Path, default=list(KEPT), help="PLYFIT_BENCH_KEEP folders")
     ap.add_argument("--draws", type=int, default=40, help="draws per campaign and truth set (>= 2000 per cell)")
     ap.add_argument("--scales", default="0.5,0.75,1,1.5", help="c: theta ~ N(line, c^2 Sigma)")
-    ap.add_argument("--rules", default="inflate,birge,birge_full")
+    ap.add_argument("--rules", default="inflate,inflate_t,birge,birge_full")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--by-dof", action="store_true", help="also split the tables by the all-Arrhenius dof")
     a = ap.parse_args()
@@ -198,6 +226,7 @@ def main() -> None:
     if a.by_dof:
         for ts in ("scenario truth", "all constant"):
             rates(recs, ts, [s for s in scales if s in (0.5, 1.0)], rules, split_dof=True)
+    single_test_power()
     observed(camps)
     print(f"\n{time.perf_counter() - t0:.0f} s")
 

@@ -1,6 +1,6 @@
 """The README's campaign table from bench_campaign.py --coverage result files (JSON lines).
 
-    python benchmarks/campaign_table.py
+    python benchmarks/campaign_table.py [FILE.jsonl ...]    # default: the two RESULTS files
 
 Design set: the campaigns whose per-condition fits were kept and replayed while the law rules
 were settled (:data:`DESIGN`); fresh: every other campaign of the two files. The true kinds
@@ -21,8 +21,9 @@ DESIGN = ({("sample", s) for s in range(1, 9)} | {("fast_kmin", s) for s in rang
 HELD_OUT_LIMIT = 1.5
 
 
-def load() -> dict[str, list[dict]]:
-    rows = [json.loads(x) for name in RESULTS for x in open(HERE / "results" / name) if x.strip()]
+def load(files=None) -> dict[str, list[dict]]:
+    paths = [Path(f) for f in files] if files else [HERE / "results" / name for name in RESULTS]
+    rows = [json.loads(x) for path in paths for x in open(path) if x.strip()]
     return {"design (replayed)": [r for r in rows if (r["scenario"], r["seed"]) in DESIGN],
             "fresh": [r for r in rows if (r["scenario"], r["seed"]) not in DESIGN]}
 
@@ -34,8 +35,8 @@ def counts(rows: list[dict]) -> dict:
     ratios = [(h["temperature_C"], h["ratio_to_own_fit"]) for r in rows for h in r["held_out"]]
     mid = [x <= HELD_OUT_LIMIT for t, x in ratios if t == 385]
     end = [x <= HELD_OUT_LIMIT for t, x in ratios if t != 385]
-    slope_true = [abs(a["z"]) > 1.96 for a in alt if a["truth"] != 0]
-    slope_false = [abs(a["z"]) > 1.96 for a in alt if a["truth"] == 0]
+    slope_true = [abs(a["z"]) > a.get("q", 1.96) for a in alt if a["truth"] != 0]
+    slope_false = [abs(a["z"]) > a.get("q", 1.96) for a in alt if a["truth"] == 0]
     made_arrhenius = [r["kinds"][n] == "arrhenius" for r in rows
                       for n, law in SCENARIOS[r["scenario"]].items() if law.kind == "constant"]
     made_a = [r["kinds"]["a"] == "arrhenius" for r in rows if SCENARIOS[r["scenario"]]["a"].kind == "constant"]
@@ -46,7 +47,7 @@ def counts(rows: list[dict]) -> dict:
 
 
 def main() -> None:
-    sets = load()
+    sets = load(sys.argv[1:])
     w = lambda k, n: "[{:.0f}, {:.0f}] %".format(*(100 * v for v in wilson(k, n)))  # noqa: E731
     f = lambda c: f"{c[0]}/{c[1]}"  # noqa: E731
     print("| set | scenario | campaigns | all four kinds right | true E inside joint 95 % | Arrhenius alternative "

@@ -90,6 +90,27 @@ se), the Birge ratio, ``between_conditions`` (tau2 and its chi2), ``arrhenius_al
 one-parameter weighted regression (:func:`regression`) with Delta AIC for reference.
 The GLS line is only the start of the joint fit (:mod:`plyfit.campaign.joint`), whose
 intervals are the ones to trust.
+
+**Other rules measured, not used** (:data:`KIND_RULES`; ``select_laws(rule=...)``, for the
+benchmark). ``birge`` scales Sigma by the Birge ratio of the GLS in use in *both* directions and
+judges slopes against Student-t on its dof (the pair against 2 F(2, dof)); ``birge_full`` takes
+the scale and dof of the all-Arrhenius GLS; ``inflate_t`` is this rule with Student-t when it
+inflates. Under "Sigma known up to a scale" one such t test has exact size whatever the scale
+(tests/test_campaign_laws.py), but on these campaigns (370/385/400 C; k_min or a often
+uninformative at 400 C) the all-Arrhenius GLS has 1-4 dof (median 2: t_0.975 = 4.30), and on
+exact GLS draws from the 54 kept campaigns' Sigma (benchmarks/bench_kind_rule.py, 2160 draws
+a cell) ``birge`` gained little where Sigma is twice too wide (c = 0.5: k_min 79 -> 85 %,
+a 94 -> 93 %, all four kinds right 68 -> 61 %) and lost its size to the elimination (the
+weakest slope's residual enters the scale: G and m 6 %, k_min and a 13 % when all constant,
+at every c); ``birge_full`` kept G and m at 5 % but lost power (c = 0.5: a 82 %, G 86 %).
+Replayed on the 54 kept campaigns, ``birge`` chose all four kinds right in 24 against 37, and
+made a constant m Arrhenius in 11 of 54 (0 with this rule): the slopes' errors there are not a
+common scale, they carry a bias of the same size as their scatter (all-Arrhenius GLS,
+(beta_hat - beta_true)/se: m -0.67 +- 0.54, k_min -0.50 +- 0.54, G +0.29 +- 0.42), which
+Sigma's width covers and a Birge-narrowed Sigma declares significant. This rule is not honest
+where Sigma is too narrow (c = 1.5: G and m Arrhenius in 9-10 %, k_min and a in 22 %, all
+constant); ``inflate_t`` halves that (5.5-6.5 %, 14-15 %), is the same where the scatter is
+smaller than Sigma says, and costs power at c = 1 (G_falls' G 99 -> 85 %, k_min 68 -> 61 %).
 """
 from __future__ import annotations
 
