@@ -465,23 +465,47 @@ def _condition_fit_seconds(label: str) -> tuple[float, float]:
     return time.perf_counter() - t0, time.process_time() - c0
 
 
+def _joint_job():
+    """The sample campaign's joint fit as the campaign gives it to a worker (its laws chosen
+    from per-condition fits without bootstrap or profiles, to save time)."""
+    from plyfit.campaign.run import JointJob, run_campaign
+    camp = load_campaign(ROOT / "sample_data" / "c_peek_campaign" / "campaign.yaml")
+    out = run_campaign(camp, settings={"interlayer_bootstrap": 0, "profiles": False})
+    conds, s, series = camp.conditions, out.settings, out.series
+    return JointJob([conds[i].card for i in series], [out.recordings[i] for i in series],
+                    [conds[i].temperature_C for i in series], out.laws, s["free"], out.reference_temperature_C, s)
+
+
+def _joint_optimum_seconds(job) -> tuple[float, float]:
+    from plyfit.campaign.run import joint_optimum
+    t0, c0 = time.perf_counter(), time.process_time()
+    joint_optimum(job)
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
 def concurrency(rounds: int = 3) -> None:
-    """What two workers can give on this machine at all: the same job (the sample's T385 fit)
-    alone on one worker, then two copies at once on two; per-job slowdown = mean time of the
-    two / time alone (1.0 on two independent cores). Bounds any --workers 2 speed-up by
-    2 / slowdown."""
-    from plyfit.parallel import ProcessPool, Task
+    """What two workers can give on this machine at all: the same job alone on one worker,
+    then two copies at once on two; per-job slowdown = mean time of the two / time alone (1.0
+    on two independent cores). Bounds any --workers 2 speed-up by 2 / slowdown. Two jobs: a
+    condition fit (the sample's T385) and the joint fit's optimum (three conditions: the
+    largest linear algebra). The workers have max(1, cores // 2) BLAS threads each unless the environment
+    sets it (plyfit.parallel; e.g. OPENBLAS_NUM_THREADS=2 for a thread per core)."""
+    from plyfit.parallel import BLAS_THREAD_VARIABLES, ProcessPool, Task
+    print("BLAS threads in the workers: " + ", ".join(f"{v}={os.environ.get(v, 'plyfit default')}"
+                                                      for v in BLAS_THREAD_VARIABLES[:2]), flush=True)
+    jobs = {"condition fit T385": (_condition_fit_seconds, ("T385",)),
+            "joint optimum": (_joint_optimum_seconds, (_joint_job(),))}
     with ProcessPool(2) as pool:
-        pool.run([Task(k, _condition_fit_seconds, ("T385",)) for k in range(2)])     # warm up
-        for _ in range(rounds):
-            b0, o0 = _busy_seconds(), _own_seconds()
-            alone = pool.run([Task("a", _condition_fit_seconds, ("T385",))])["a"]
-            both = pool.run([Task(k, _condition_fit_seconds, ("T385",)) for k in range(2)])
-            mean = sum(w for w, _ in both.values()) / 2
-            print(f"alone {alone[0]:.2f} s (CPU {alone[1]:.2f} s); two at once "
-                  + ", ".join(f"{w:.2f} s (CPU {c:.2f} s)" for w, c in both.values())
-                  + f"; per-job slowdown {mean / alone[0]:.2f}x, at most {2 * alone[0] / mean:.2f}x from two workers "
-                  f"(load average {os.getloadavg()[0]:.2f}, incl. this benchmark)", flush=True)
+        for name, (fn, args) in jobs.items():
+            pool.run([Task(k, fn, args) for k in range(2)])     # warm up
+            for _ in range(rounds):
+                alone = pool.run([Task("a", fn, args)])["a"]
+                both = pool.run([Task(k, fn, args) for k in range(2)])
+                mean = sum(w for w, _ in both.values()) / 2
+                print(f"{name}: alone {alone[0]:.2f} s (CPU {alone[1]:.2f} s); two at once "
+                      + ", ".join(f"{w:.2f} s (CPU {c:.2f} s)" for w, c in both.values())
+                      + f"; per-job slowdown {mean / alone[0]:.2f}x, at most {2 * alone[0] / mean:.2f}x from two "
+                      f"workers (load average {os.getloadavg()[0]:.2f}, incl. this benchmark)", flush=True)
 
 
 def main() -> None:

@@ -9,7 +9,8 @@ One call for every command that spreads work (``plyfit diagnose``, ``plyfit camp
 
 * ``workers == 1``: :class:`SerialPool` runs the tasks in this process, in order; the
   initializer runs here once.
-* ``workers > 1``: :class:`ProcessPool`, ``workers`` spawned processes that run ``initializer(*initargs)`` once at start -- while the parent
+* ``workers > 1``: :class:`ProcessPool`, ``workers`` spawned processes (each with its share of the cores as
+  BLAS threads unless the user set the thread variables, :class:`_worker_blas_threads`) that run ``initializer(*initargs)`` once at start -- while the parent
   goes on with its own work -- and then tasks, one at a time each, sent over a pipe of its
   own. Results come back in the order of the tasks whatever the order they finish in, so a
   result never depends on the number of workers.
@@ -208,6 +209,37 @@ class _Deferred:
         return False
 
 
+# The thread counts of the BLAS/OpenMP libraries numpy and scipy may be built with.
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+                         "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+class _worker_blas_threads:
+    """Workers start with their share of the cores as BLAS threads, max(1, cores // workers)
+    (the variables of :data:`BLAS_THREAD_VARIABLES` that the user has not set are set so in
+    the environment they inherit; this process's own is restored at once). With OpenBLAS's
+    default of a thread per core in every worker, two workers ran four threads on two cores.
+    Measured on the sample campaign (``benchmarks/bench_campaign.py --speed``, 2 cores, the
+    serial run with OpenBLAS's default): ``--workers 2`` gave 1.26-1.71x, median 1.61x over 8
+    pairs with one thread per worker, against 1.32x, 1.34x, 1.60x with a thread per core
+    (``OPENBLAS_NUM_THREADS=2``, three pairs interleaved with three of the eight).
+    """
+
+    def __init__(self, workers: int):
+        self.threads = max(1, (os.cpu_count() or 1) // max(1, workers))
+
+    def __enter__(self):
+        self.set = [v for v in BLAS_THREAD_VARIABLES if v not in os.environ]
+        for v in self.set:
+            os.environ[v] = str(self.threads)
+        return self
+
+    def __exit__(self, *exc):
+        for v in self.set:
+            os.environ.pop(v, None)
+        return False
+
+
 def _worker_main(conn, initializer, initargs) -> None:
     """Body of a worker process: initialise, then run tasks from ``conn`` until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C is the parent's business
@@ -265,7 +297,7 @@ class ProcessPool:
         self._procs, self._conns = [], []
         self._ready = [False] * self.workers
         try:
-            with _Deferred():
+            with _Deferred(), _worker_blas_threads(self.workers):
                 for _ in range(self.workers):
                     parent, child = ctx.Pipe(duplex=True)
                     p = ctx.Process(target=_worker_main, args=(child, initializer, initargs), daemon=True)

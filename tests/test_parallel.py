@@ -134,6 +134,23 @@ def test_a_dead_worker_fails_the_call_instead_of_hanging():
     assert time.monotonic() - t0 < 30
 
 
+def _blas_env(_):
+    return {v: os.environ.get(v) for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
+
+
+def test_workers_get_their_share_of_the_cores_as_blas_threads_unless_the_user_chose(monkeypatch):
+    """Each worker of a pool gets max(1, cores // workers) BLAS threads (two workers with a
+    thread per core each oversubscribe the cores); a count the user set is kept, and the
+    parent's own environment is left as it was."""
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    with ProcessPool(2) as pool:
+        seen = pool.map(_blas_env, [(0,), (1,)])
+    share = str(max(1, (os.cpu_count() or 1) // 2))
+    assert seen == [{"OPENBLAS_NUM_THREADS": share, "OMP_NUM_THREADS": "3"}] * 2
+    assert "OPENBLAS_NUM_THREADS" not in os.environ and os.environ["OMP_NUM_THREADS"] == "3"
+
+
 def test_bad_worker_counts_are_usage_errors():
     with pytest.raises(UsageError):
         open_pool(0)
