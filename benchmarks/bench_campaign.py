@@ -1,25 +1,30 @@
 """Benchmarks of `plyfit campaign`: recovery of the laws over seeds, and the speed-up of --workers.
 
-    nice -n 15 python benchmarks/bench_campaign.py --coverage 5   # 3 scenarios x 5 seeds, ~2 min each
+    nice -n 15 python benchmarks/bench_campaign.py --coverage 5   # 4 scenarios x 5 seeds, ~30-60 s each
+    nice -n 15 python benchmarks/bench_campaign.py --coverage 5 --seed-offset 30 \
+        --temperatures 360,370,380,390,400 --replicates 1     # another test plan (results per plan)
     nice -n 10 python benchmarks/bench_campaign.py --speed --repeat 3   # sample campaign, --workers 1 vs 2
     nice -n 10 python benchmarks/bench_campaign.py --concurrency 3      # one job alone vs two at once
 
-Coverage study (printed; every campaign appended to --results, JSON lines, a rerun skips what
-is there): campaigns at 370, 385 and 400 C from the INDEPENDENT generator
+Coverage study (printed; every campaign appended to --results, default
+benchmarks/results/campaign_plans_<plan>.jsonl, JSON lines, a rerun skips what is there; the
+plan -- temperatures, specimens per rate, viscosity range -- is recorded in every row):
+campaigns at ``--temperatures`` (default 370, 385 and 400 C) from the INDEPENDENT generator
 (benchmarks/independent_data.py over tests/blind/generator.py: no plyfit code -- its own
 Eqs. 1-11 with solve_ivp, every specimen its own fibre-gap h(x) scaled to the tape's slow
 level, 2 % scatter of G and of the stress level per specimen, AR(1) + white force noise in N,
 its own v1 writer); the laws of each scenario are evaluated here (p_ref exp(-(E/R)(1/T -
 1/T_ref)), written out, not plyfit's). The fit's card is configs/c_peek.yaml with its own
-(plyfit-generated) h(x): unlike the specimens', as in a real campaign. Rates 5, 25, 125 mm/min
-x 2 and 60 mm/min x 1, 5 mm; fit settings starts 8, 100 grid points, 32 segments, the
+(plyfit-generated) h(x): unlike the specimens', as in a real campaign, with its viscosity
+range stated (VISCOSITY_RANGE_C, an assumption: the card states none). PLAN: rates 5, 25,
+125 mm/min x 2 and 60 mm/min x 1 (``--replicates K``: each count times K), 5 mm; fit settings starts 8, 100 grid points, 32 segments, the
 default interlayer bootstrap (plyfit.campaign.run.INTERLAYER_BOOTSTRAP realisations per
 condition). Per campaign: the kinds chosen (with the conditions' total covariance, as
 plyfit campaign does, and -- on the same per-condition fits -- with the statistical
 covariance alone, as before the interlayer part was added); each true activation energy
 inside the joint fit's 95 % interval (total, and its statistical part alone; a kind chosen
 wrongly counts as a miss); each held-out temperature's predicted RMSE over its own
-per-condition fit's RMSE (385 C interpolated; 370 and 400 C extrapolated from the other two).
+per-condition fit's RMSE (inside the range interpolated; its two ends extrapolated).
 
 Scenarios: ``sample``, ``fast_kmin``, ``G_falls`` (SCENARIOS below) and ``a_const`` (k_min
 Arrhenius beside a constant a: the collinear pair with one slope truly zero, where a joint rule
@@ -87,6 +92,41 @@ SCENARIOS = {
 }
 PLAN = ((5.0, 2), (25.0, 2), (60.0, 1), (125.0, 2))
 FIT = "fit: {starts: 8, segments: 32, grid_points: 100}\n"
+TEMPERATURES_C = (370.0, 385.0, 400.0)
+# The study card states where its viscosity law is trusted (plyfit.campaign.file refuses a
+# condition outside viscosity.temperature_range_C): configs/c_peek.yaml states none. ASSUMED:
+# the Cross fit of PEEK 150P with its Arrhenius shift of eta0 (MATERIALS.md) holds 355-420 C
+# (the paper's PEEK data cover ~360-420 C; 355 C is a 5 K extrapolation). The independent
+# generator uses the same Arrhenius eta0 (its own code), so the range adds no model error.
+VISCOSITY_RANGE_C = (355.0, 420.0)
+
+
+def plan_of(replicates: int = 1) -> tuple:
+    """PLAN with every rate's number of specimens multiplied by ``replicates``."""
+    return tuple((rate, n * int(replicates)) for rate, n in PLAN)
+
+
+def plan_label(temperatures_C, replicates: int = 1) -> str:
+    """A result file's plan name: the temperatures and the replicate factor, e.g. 370-385-400_x1."""
+    return "-".join(f"{t:g}" for t in temperatures_C) + f"_x{int(replicates)}"
+
+
+def study_card(folder: Path, viscosity_range_C=VISCOSITY_RANGE_C) -> Path:
+    """configs/c_peek.yaml with ``viscosity.temperature_range_C`` stated (VISCOSITY_RANGE_C: an
+    assumption) and its interlayer file by absolute path, written into ``folder``; otherwise the
+    same text, so the fit's inputs are those of the card."""
+    src = ROOT / "configs" / "c_peek.yaml"
+    text = src.read_text(encoding="utf-8")
+    lo, hi = viscosity_range_C
+    for old, new in (("viscosity:\n", f"viscosity:\n  temperature_range_C: [{lo:g}, {hi:g}]\n"),
+                     ("file: c_peek_interlayer.csv", f"file: {(src.parent / 'c_peek_interlayer.csv').as_posix()}")):
+        assert text.count(old) == 1, (src, old)
+        text = text.replace(old, new)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "study_card.yaml"
+    path.write_text(text, encoding="utf-8")
+    return path
 
 
 def independent_generator(scenario: str):
@@ -129,13 +169,20 @@ def _replayed(camp, kept: Path, settings=None):
         run._condition_stage = real
 
 
-def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settings=None) -> dict:
-    """Generate and fit one campaign; the score of the study (module docstring)."""
+def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settings=None,
+        temperatures_C=TEMPERATURES_C, viscosity_range_C=VISCOSITY_RANGE_C) -> dict:
+    """Generate and fit one campaign; the score of the study (module docstring).
+
+    ``plan``: ((rate mm/min, specimens), ...) at every temperature of ``temperatures_C`` [C];
+    the base card is :func:`study_card` (its viscosity range ``viscosity_range_C``)."""
     from plyfit.campaign.joint import energy_name
     from plyfit.campaign.laws import rule_quantiles, select_laws
     truth = SCENARIOS[scenario]
-    path = mcd.write_campaign(folder, seed=seed, plan=plan, fit_block=fit_block,
-                              generator=independent_generator(scenario), name=f"bench {scenario} seed {seed}")
+    temperatures_C = tuple(float(t) for t in temperatures_C)
+    card = study_card(Path(folder) / "card", viscosity_range_C)
+    path = mcd.write_campaign(folder, seed=seed, plan=plan, fit_block=fit_block, temperatures=temperatures_C,
+                              card_path=card, generator=independent_generator(scenario),
+                              name=f"bench {scenario} seed {seed}")
     t0 = time.perf_counter()
     camp = load_campaign(path)
     replay = (Path(os.environ["PLYFIT_BENCH_REPLAY"]) / f"{scenario}_{seed}.pkl"
@@ -195,7 +242,9 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
     kinds = {n: laws[n]["kind"] for n in truth}
     kinds_before = {n: before[n].kind for n in truth}
     rule = laws[names[0]]["evidence"].get("kind_rule", "inflate")
-    return {"scenario": scenario, "seed": seed, "kind_rule": rule, "kinds": kinds, "kinds_before": kinds_before,
+    return {"scenario": scenario, "seed": seed, "kind_rule": rule, "temperatures_C": list(temperatures_C),
+            "plan": [list(x) for x in plan], "n_recordings": len(temperatures_C) * sum(n for _, n in plan),
+            "viscosity_range_C": list(viscosity_range_C), "kinds": kinds, "kinds_before": kinds_before,
             "kinds_ok": all(kinds[n] == law.kind for n, law in truth.items()),
             "kinds_ok_before": all(kinds_before[n] == law.kind for n, law in truth.items()),
             "E_inside": e_in, "E_inside_statistical": e_in_stat, "E_inside_gls": e_gls,
@@ -203,7 +252,8 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
             "E_statistical": {n: laws[n]["evidence"].get("interval", {}).get(energy_name(n), {}).get("ci95_statistical")
                               for n in truth if laws[n]["kind"] == "arrhenius"},
             "alternative": alt, "tau2": (share or {}).get("tau2"),
-            "held_out": rows, "seconds": seconds, "seconds_stages": dict(out.seconds),
+            "held_out": rows, "reference_temperature_C": out.reference_temperature_C,
+            "seconds": seconds, "seconds_stages": dict(out.seconds),
             "interlayer_bootstrap": out.settings.get("interlayer_bootstrap")}
 
 
@@ -216,12 +266,31 @@ def _frac(rs, key, sub=None):
     return k, n
 
 
-def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0) -> list[dict]:
-    """Seeds seed_offset + 1 .. seed_offset + n_seeds of every scenario (module docstring)."""
+def row_plan(r: dict) -> str:
+    """The plan_label of a result row (rows written before the plans were recorded: PLAN at
+    370/385/400 C)."""
+    temps = r.get("temperatures_C", TEMPERATURES_C)
+    plan = r.get("plan", PLAN)
+    reps = {n // m for (_, n), (_, m) in zip(plan, PLAN)}
+    return plan_label(temps, reps.pop() if len(reps) == 1 else 0)
+
+
+def held_out_end(r: dict, temperature_C: float) -> bool:
+    """Whether a held-out temperature is an end of the row's range (extrapolated), not inside."""
+    temps = r.get("temperatures_C", TEMPERATURES_C)
+    return abs(temperature_C - min(temps)) < 0.5 or abs(temperature_C - max(temps)) < 0.5
+
+
+def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0,
+             temperatures_C=TEMPERATURES_C, replicates: int = 1) -> list[dict]:
+    """Seeds seed_offset + 1 .. seed_offset + n_seeds of every scenario (module docstring), the
+    plan PLAN x ``replicates`` at every temperature of ``temperatures_C`` [C]."""
     from bench_fit import wilson
+    plan, label = plan_of(replicates), plan_label(temperatures_C, replicates)
     rows = []
     if results_path.exists():
         rows = [json.loads(x) for x in results_path.read_text().splitlines() if x.strip()]
+    rows = [r for r in rows if row_plan(r) == label]
     done = {(r["scenario"], r["seed"]) for r in rows}
     for sc in scenarios:
         for seed in range(seed_offset + 1, seed_offset + n_seeds + 1):
@@ -229,7 +298,7 @@ def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0) 
                 continue
             tmp = Path(tempfile.mkdtemp(prefix="bench-campaign-"))
             try:
-                r = one(sc, seed, tmp)
+                r = one(sc, seed, tmp, plan=plan, temperatures_C=temperatures_C)
             finally:
                 shutil.rmtree(tmp, ignore_errors=True)
             if r is None:                 # --replay-only and no kept fits
@@ -277,10 +346,10 @@ def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0) 
         if t2:
             print(f"           tau2 (share of each condition's own interlayer part): median {np.median(t2):.2f}, "
                   f"range {min(t2):.2f}-{max(t2):.2f}")
-    for label, sel in (("interpolated (385 C)", lambda t: abs(t - 385) < 1), ("extrapolated (370, 400 C)", lambda t: abs(t - 385) >= 1)):
-        rat = [h["ratio_to_own_fit"] for r in rows for h in r["held_out"] if sel(h["temperature_C"])]
+    for what, end in (("interpolated (inside the range)", False), ("extrapolated (its ends)", True)):
+        rat = [h["ratio_to_own_fit"] for r in rows for h in r["held_out"] if held_out_end(r, h["temperature_C"]) == end]
         if rat:
-            print(f"           held out {label}: predicted / own-fit RMSE median {np.median(rat):.2f}, range "
+            print(f"           held out {what}: predicted / own-fit RMSE median {np.median(rat):.2f}, range "
                   f"{min(rat):.2f}-{max(rat):.2f}, <= 1.5x in {sum(x <= 1.5 for x in rat)}/{len(rat)}")
     print(f"           seconds per campaign (workers 1): median {np.median([r['seconds'] for r in rows]):.0f}")
     return rows
@@ -489,10 +558,15 @@ def main() -> None:
     ap.add_argument("--coverage", type=int, default=0, help="seeds per scenario")
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
     ap.add_argument("--seed-offset", type=int, default=0, help="seeds offset+1 .. offset+N (fresh draws)")
+    ap.add_argument("--temperatures", default=",".join(f"{t:g}" for t in TEMPERATURES_C),
+                    help="--coverage: the campaign's temperatures [C], comma-separated")
+    ap.add_argument("--replicates", type=int, default=1,
+                    help="--coverage: multiplies PLAN's specimens per rate at every temperature")
     ap.add_argument("--kind-rule", default=None, help="plyfit.campaign.laws kind rule (KIND_RULES)")
     ap.add_argument("--replay-only", action="store_true",
                     help="with PLYFIT_BENCH_REPLAY: skip the campaigns without kept fits")
-    ap.add_argument("--results", type=Path, default=ROOT / "benchmarks" / "results" / "campaign_coverage.jsonl")
+    ap.add_argument("--results", type=Path, default=None,
+                    help="--coverage: JSON lines (default benchmarks/results/campaign_plans_<plan>.jsonl)")
     ap.add_argument("--speed", action="store_true")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=1, help="--speed: pairs of runs (serial, then --workers)")
@@ -509,10 +583,20 @@ def main() -> None:
         os.environ["PLYFIT_BENCH_REPLAY_ONLY"] = "1"
     print(f"kind rule: {laws_mod.KIND_RULE}", flush=True)
     if a.coverage:
-        print(f"coverage: plan {PLAN}; {FIT.strip()}", flush=True)
-    if a.coverage:
+        try:
+            temps = tuple(sorted(float(t) for t in a.temperatures.split(",")))
+        except ValueError:
+            ap.error(f"--temperatures: expected temperatures in C separated by commas, got {a.temperatures!r}")
+        if len(set(temps)) < 2 or a.replicates < 1:
+            ap.error("--temperatures: at least two different temperatures; --replicates: at least 1")
+        lo, hi = VISCOSITY_RANGE_C
+        if not all(lo <= t <= hi for t in temps):
+            ap.error(f"--temperatures: the study card's viscosity range is {lo:g}-{hi:g} C (VISCOSITY_RANGE_C)")
+        print(f"coverage: plan {plan_label(temps, a.replicates)}: {plan_of(a.replicates)} at {temps} C; "
+              f"{FIT.strip()}; viscosity range stated {VISCOSITY_RANGE_C} C", flush=True)
+        a.results = a.results or ROOT / "benchmarks" / "results" / f"campaign_plans_{plan_label(temps, a.replicates)}.jsonl"
         a.results.parent.mkdir(parents=True, exist_ok=True)
-        coverage(a.coverage, a.scenarios.split(","), a.results, a.seed_offset)
+        coverage(a.coverage, a.scenarios.split(","), a.results, a.seed_offset, temps, a.replicates)
     if a.speed:
         speed(a.workers, a.repeat)
     if a.concurrency:
