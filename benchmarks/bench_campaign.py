@@ -537,12 +537,9 @@ def _condition_fit_seconds(label: str) -> tuple[float, float]:
 def _joint_job():
     """The sample campaign's joint fit as the campaign gives it to a worker (its laws chosen
     from per-condition fits without bootstrap or profiles, to save time)."""
-    from plyfit.campaign.run import JointJob, run_campaign
+    from plyfit.campaign.run import joint_job, run_campaign
     camp = load_campaign(ROOT / "sample_data" / "c_peek_campaign" / "campaign.yaml")
-    out = run_campaign(camp, settings={"interlayer_bootstrap": 0, "profiles": False})
-    conds, s, series = camp.conditions, out.settings, out.series
-    return JointJob([conds[i].card for i in series], [out.recordings[i] for i in series],
-                    [conds[i].temperature_C for i in series], out.laws, s["free"], out.reference_temperature_C, s)
+    return joint_job(run_campaign(camp, settings={"interlayer_bootstrap": 0, "profiles": False}))
 
 
 def _joint_optimum_seconds(job) -> tuple[float, float]:

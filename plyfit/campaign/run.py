@@ -356,13 +356,20 @@ def _law_stage(out: CampaignResult, log: Log) -> bool:
     return True
 
 
+def joint_job(out: CampaignResult) -> JointJob:
+    """The joint fit's job: the series' conditions with the laws of stage 3."""
+    conds, series = out.campaign.conditions, out.series
+    return JointJob([conds[i].card for i in series], [out.recordings[i] for i in series],
+                    [conds[i].temperature_C for i in series], out.laws, out.settings["free"],
+                    out.reference_temperature_C, out.settings)
+
+
 def _joint_stage(pool, out: CampaignResult, tick, log: Log) -> None:
     """Stage 4: the joint fit (its optimum, then one job per profile) and the held-out refits,
     all from the same start (module docstring)."""
     t2 = time.perf_counter()
     conds, s, series = out.campaign.conditions, out.settings, out.series
-    base = JointJob([conds[i].card for i in series], [out.recordings[i] for i in series],
-                    [conds[i].temperature_C for i in series], out.laws, s["free"], out.reference_temperature_C, s)
+    base = joint_job(out)
     tasks = [Task(("joint",), joint_optimum, (base,))]
     if len(series) >= MIN_HELD_OUT:
         tasks += [Task(("held", k), fit_joint, (JointJob(**{**vars(base), "held_out": k,
