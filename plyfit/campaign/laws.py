@@ -662,7 +662,9 @@ def _slope_z(fitg: dict, j: int) -> float:
     b, se = float(fitg["beta"][j]), float(fitg["beta_se"][j])
     if se > 0:
         return abs(b) / se
-    return math.inf if b != 0 else 0.0       # a scale estimated as 0: exact lines
+    # a scale estimated as 0 (a Birge rule on exact lines): the slope is exact; otherwise a
+    # slope without a standard error counts as 0, as in the rule used
+    return math.inf if b != 0 and fitg.get("scale") == 0.0 else 0.0
 
 
 def eliminate(theta: np.ndarray, W: np.ndarray, xs: Sequence[float], names: Sequence[str],
@@ -679,7 +681,9 @@ def eliminate(theta: np.ndarray, W: np.ndarray, xs: Sequence[float], names: Sequ
     rule = rule or KIND_RULE
     p = len(names)
     n_temps = len({round(float(x), 12) for x in xs})
-    full = gls_stacked(theta, W, xs, p, list(range(p)), scale="birge") if n_temps >= 2 else None
+    # the all-Arrhenius scale that "birge_full" applies at every step
+    full = (gls_stacked(theta, W, xs, p, list(range(p)), scale="birge")
+            if n_temps >= 2 and rule == "birge_full" else None)
     all_arr = _rule_gls(theta, W, xs, p, list(range(p)), rule, full) if n_temps >= 2 else None
     free_kind = [j for j, n in enumerate(names) if n not in forced]
     S = [j for j, n in enumerate(names) if forced.get(n, "arrhenius") == "arrhenius"] if n_temps >= 2 else []
