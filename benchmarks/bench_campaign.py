@@ -90,6 +90,29 @@ SCENARIOS = {
     "a_const": {"G_Pa": L("constant", 500, T_REF), "k_min_per_s": L("arrhenius", 0.75, T_REF, 80e3),
                 "a": L("constant", 4.6, T_REF), "m": L("constant", 1.95, T_REF)},
 }
+_SHORT = {"G": "G_Pa", "G_Pa": "G_Pa", "k_min": "k_min_per_s", "k_min_per_s": "k_min_per_s", "a": "a", "m": "m"}
+
+
+def scenario_laws(name: str) -> dict:
+    """The true laws of scenario ``name``: one of SCENARIOS, or a derived one
+    ``BASE+PARAM=E[+PARAM=E...]`` -- BASE's laws with PARAM (G, k_min, a or m) given the
+    activation energy E in kJ/mol (0: constant, at BASE's value at T_REF), e.g.
+    ``sample+a=150`` (the power study, campaign_table.py --power)."""
+    base, *changes = name.split("+")
+    if base not in SCENARIOS:
+        raise KeyError(f"scenario {name!r}: unknown base {base!r}; expected one of {', '.join(SCENARIOS)}")
+    truth = dict(SCENARIOS[base])
+    for ch in changes:
+        key, _, e = ch.partition("=")
+        if key not in _SHORT or not e:
+            raise KeyError(f"scenario {name!r}: expected PARAM=E_kJ_mol with PARAM one of G, k_min, a, m, got {ch!r}")
+        n, E = _SHORT[key], float(e) * 1e3
+        law = truth[n]
+        truth[n] = (L("constant", law.value, law.reference_temperature_C) if E == 0.0 else
+                    L("arrhenius", law.value, law.reference_temperature_C, E))
+    return truth
+
+
 PLAN = ((5.0, 2), (25.0, 2), (60.0, 1), (125.0, 2))
 FIT = "fit: {starts: 8, segments: 32, grid_points: 100}\n"
 TEMPERATURES_C = (370.0, 385.0, 400.0)
@@ -106,9 +129,29 @@ def plan_of(replicates: int = 1) -> tuple:
     return tuple((rate, n * int(replicates)) for rate, n in PLAN)
 
 
-def plan_label(temperatures_C, replicates: int = 1) -> str:
-    """A result file's plan name: the temperatures and the replicate factor, e.g. 370-385-400_x1."""
-    return "-".join(f"{t:g}" for t in temperatures_C) + f"_x{int(replicates)}"
+def parse_rates(text: str) -> tuple:
+    """``--rates`` "5x1,25x2,40x2" -> ((5.0, 1), (25.0, 2), (40.0, 2)): rate [mm/min] x specimens."""
+    plan = []
+    for part in text.split(","):
+        rate, sep, n = part.strip().partition("x")
+        try:
+            plan.append((float(rate), int(n)))
+        except ValueError:
+            raise ValueError(f"--rates: expected RATExSPECIMENS separated by commas, e.g. 5x2,25x2, got {part!r}")
+        if not sep or plan[-1][0] <= 0 or plan[-1][1] < 1:
+            raise ValueError(f"--rates: expected a positive rate and at least 1 specimen, got {part!r}")
+    return tuple(plan)
+
+
+def plan_label(temperatures_C, plan=PLAN) -> str:
+    """A result file's plan name: the temperatures and the replicate factor of PLAN, e.g.
+    370-385-400_x1, or for another rate plan its rates, e.g. 370-385-400_r5x1-25x2-40x2."""
+    plan = tuple((float(r), int(n)) for r, n in plan)
+    head = "-".join(f"{t:g}" for t in temperatures_C)
+    reps = {n // m if n % m == 0 else 0 for (_, n), (_, m) in zip(plan, PLAN)}
+    if len(plan) == len(PLAN) and all(r == q for (r, _), (q, _) in zip(plan, PLAN)) and len(reps) == 1 and 0 not in reps:
+        return head + f"_x{reps.pop()}"
+    return head + "_r" + "-".join(f"{r:g}x{n}" for r, n in plan)
 
 
 def study_card(folder: Path, viscosity_range_C=VISCOSITY_RANGE_C) -> Path:
@@ -133,7 +176,7 @@ def independent_generator(scenario: str):
     """write_campaign's generator: the condition's files from the independent generator, with
     the scenario's laws evaluated at the condition's temperature (independent_data.arrhenius)."""
     import independent_data as ind
-    truth = SCENARIOS[scenario]
+    truth = scenario_laws(scenario)
 
     def gen(card, seed, plan, travel_mm):
         T = float(card.temperature_C)
@@ -177,7 +220,7 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
     the base card is :func:`study_card` (its viscosity range ``viscosity_range_C``)."""
     from plyfit.campaign.joint import energy_name
     from plyfit.campaign.laws import rule_quantiles, select_laws
-    truth = SCENARIOS[scenario]
+    truth = scenario_laws(scenario)
     temperatures_C = tuple(float(t) for t in temperatures_C)
     card = study_card(Path(folder) / "card", viscosity_range_C)
     path = mcd.write_campaign(folder, seed=seed, plan=plan, fit_block=fit_block, temperatures=temperatures_C,
@@ -242,7 +285,9 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
     kinds = {n: laws[n]["kind"] for n in truth}
     kinds_before = {n: before[n].kind for n in truth}
     rule = laws[names[0]]["evidence"].get("kind_rule", "inflate")
-    return {"scenario": scenario, "seed": seed, "kind_rule": rule, "temperatures_C": list(temperatures_C),
+    return {"scenario": scenario, "seed": seed, "kind_rule": rule,
+            "truth": {n: {"kind": law.kind, "activation_energy_J_mol": law.activation_energy_J_mol
+                          if law.kind == "arrhenius" else 0.0} for n, law in truth.items()}, "temperatures_C": list(temperatures_C),
             "plan": [list(x) for x in plan], "n_recordings": len(temperatures_C) * sum(n for _, n in plan),
             "viscosity_range_C": list(viscosity_range_C), "kinds": kinds, "kinds_before": kinds_before,
             "kinds_ok": all(kinds[n] == law.kind for n, law in truth.items()),
@@ -269,10 +314,7 @@ def _frac(rs, key, sub=None):
 def row_plan(r: dict) -> str:
     """The plan_label of a result row (rows written before the plans were recorded: PLAN at
     370/385/400 C)."""
-    temps = r.get("temperatures_C", TEMPERATURES_C)
-    plan = r.get("plan", PLAN)
-    reps = {n // m for (_, n), (_, m) in zip(plan, PLAN)}
-    return plan_label(temps, reps.pop() if len(reps) == 1 else 0)
+    return plan_label(r.get("temperatures_C", TEMPERATURES_C), r.get("plan", PLAN))
 
 
 def held_out_end(r: dict, temperature_C: float) -> bool:
@@ -282,11 +324,11 @@ def held_out_end(r: dict, temperature_C: float) -> bool:
 
 
 def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0,
-             temperatures_C=TEMPERATURES_C, replicates: int = 1) -> list[dict]:
+             temperatures_C=TEMPERATURES_C, plan=PLAN) -> list[dict]:
     """Seeds seed_offset + 1 .. seed_offset + n_seeds of every scenario (module docstring), the
-    plan PLAN x ``replicates`` at every temperature of ``temperatures_C`` [C]."""
+    rate plan ``plan`` ((rate mm/min, specimens), ...) at every temperature of ``temperatures_C`` [C]."""
     from bench_fit import wilson
-    plan, label = plan_of(replicates), plan_label(temperatures_C, replicates)
+    label = plan_label(temperatures_C, plan)
     rows = []
     if results_path.exists():
         rows = [json.loads(x) for x in results_path.read_text().splitlines() if x.strip()]
@@ -583,6 +625,8 @@ def main() -> None:
                     help="--coverage: the campaign's temperatures [C], comma-separated")
     ap.add_argument("--replicates", type=int, default=1,
                     help="--coverage: multiplies PLAN's specimens per rate at every temperature")
+    ap.add_argument("--rates", default=None,
+                    help="--coverage: another rate plan, RATExSPECIMENS by commas (e.g. 5x1,25x2,40x2,60x1,125x1)")
     ap.add_argument("--kind-rule", default=None, help="plyfit.campaign.laws kind rule (KIND_RULES)")
     ap.add_argument("--replay-only", action="store_true",
                     help="with PLYFIT_BENCH_REPLAY: skip the campaigns without kept fits")
@@ -613,11 +657,16 @@ def main() -> None:
         lo, hi = VISCOSITY_RANGE_C
         if not all(lo <= t <= hi for t in temps):
             ap.error(f"--temperatures: the study card's viscosity range is {lo:g}-{hi:g} C (VISCOSITY_RANGE_C)")
-        print(f"coverage: plan {plan_label(temps, a.replicates)}: {plan_of(a.replicates)} at {temps} C; "
+        try:
+            plan = parse_rates(a.rates) if a.rates else plan_of(a.replicates)
+        except ValueError as exc:
+            ap.error(str(exc))
+        label = plan_label(temps, plan)
+        print(f"coverage: plan {label}: {plan} at {temps} C; "
               f"{FIT.strip()}; viscosity range stated {VISCOSITY_RANGE_C} C", flush=True)
-        a.results = a.results or ROOT / "benchmarks" / "results" / f"campaign_plans_{plan_label(temps, a.replicates)}.jsonl"
+        a.results = a.results or ROOT / "benchmarks" / "results" / f"campaign_plans_{label}.jsonl"
         a.results.parent.mkdir(parents=True, exist_ok=True)
-        coverage(a.coverage, a.scenarios.split(","), a.results, a.seed_offset, temps, a.replicates)
+        coverage(a.coverage, a.scenarios.split(","), a.results, a.seed_offset, temps, plan)
     if a.speed:
         speed(a.workers, a.repeat)
     if a.concurrency:

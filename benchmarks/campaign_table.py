@@ -4,16 +4,22 @@
     python benchmarks/campaign_table.py --plans [FILE.jsonl ...]
         # one row per test plan; default: the fresh campaigns of RESULTS (the current plan)
         # and every benchmarks/results/campaign_plans_*.jsonl
+    python benchmarks/campaign_table.py --power [FILE.jsonl ...]
+        # the power study: one row per derived scenario BASE+PARAM=E (default POWER_RESULTS)
 
 Design set: the campaigns whose per-condition fits were kept and replayed while the law rules
 were settled (:data:`DESIGN`); fresh: every other campaign of the two files. The true kinds
-are bench_campaign's SCENARIOS. ``--plans`` groups the campaigns by their plan (temperatures
+are bench_campaign's (scenario_laws: SCENARIOS and the derived BASE+PARAM=E). ``--plans`` groups the campaigns by their plan (temperatures
 and specimens per rate, bench_campaign.row_plan; the design set left out) and prints, per plan:
 all four kinds right and each true activation energy inside the joint fit's 95 % interval
 (with Wilson 95 % intervals of the proportions), the all-Arrhenius alternative holding the
 truth, the held-out ratios (inside the range and at its ends, <= 1.5x), the median half-widths
 of the E intervals per parameter (all-Arrhenius GLS; the joint fit's where chosen Arrhenius),
-and per parameter how often its kind was right.
+and per parameter how often its kind was right. ``--power`` (campaigns of derived scenarios,
+one parameter's activation energy E varied, the others as in BASE) prints per plan, parameter
+and E: how often that parameter's kind was right, all four kinds right, its true E inside the
+joint 95 % interval (E > 0), its all-Arrhenius slope significant at 5 % (the test's power; its
+size at E = 0) and the alternative's interval holding the truth, with Wilson 95 % intervals.
 """
 import json
 import sys
@@ -21,7 +27,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from bench_campaign import SCENARIOS, held_out_end, row_plan  # noqa: E402
+from bench_campaign import held_out_end, row_plan, scenario_laws  # noqa: E402
 from bench_fit import wilson  # noqa: E402
 
 RESULTS = ("campaign_coverage_seeds1-8.jsonl", "campaign_coverage_seeds11-18.jsonl")
@@ -47,8 +53,8 @@ def counts(rows: list[dict]) -> dict:
     slope_true = [abs(a["z"]) > a.get("q", 1.96) for a in alt if a["truth"] != 0]
     slope_false = [abs(a["z"]) > a.get("q", 1.96) for a in alt if a["truth"] == 0]
     made_arrhenius = [r["kinds"][n] == "arrhenius" for r in rows
-                      for n, law in SCENARIOS[r["scenario"]].items() if law.kind == "constant"]
-    made_a = [r["kinds"]["a"] == "arrhenius" for r in rows if SCENARIOS[r["scenario"]]["a"].kind == "constant"]
+                      for n, law in scenario_laws(r["scenario"]).items() if law.kind == "constant"]
+    made_a = [r["kinds"]["a"] == "arrhenius" for r in rows if scenario_laws(r["scenario"])["a"].kind == "constant"]
     pair = lambda xs: (sum(xs), len(xs))  # noqa: E731
     return {"kinds": pair([r["kinds_ok"] for r in rows]), "E": pair(e_in), "alt": pair([a["inside"] for a in alt]),
             "mid": pair(mid), "end": pair(end), "slope_true": pair(slope_true), "slope_false": pair(slope_false),
@@ -115,7 +121,7 @@ def plans_table(plans: dict[str, list[dict]]) -> None:
             c = counts(sub) if sub else None
             cells.append(f"{c['kinds'][0]}/{c['kinds'][1]}; {c['E'][0]}/{c['E'][1]}" if c else "-")
         for n in PARAMS:
-            ok = [r["kinds"][n] == SCENARIOS[r["scenario"]][n].kind for r in rows]
+            ok = [r["kinds"][n] == scenario_laws(r["scenario"])[n].kind for r in rows]
             cells.append(f"{sum(ok)}/{len(ok)}")
         print(f"| {label} | " + " | ".join(cells) + " |")
     for label, rows in plans.items():
@@ -125,7 +131,46 @@ def plans_table(plans: dict[str, list[dict]]) -> None:
               f"false ones {c['slope_false'][0]}/{c['slope_false'][1]}")
 
 
+POWER_RESULTS = ("campaign_power_370-385-400_x1.jsonl",)
+
+
+def power_table(files=None) -> None:
+    """The power study's table (module docstring)."""
+    paths = [Path(f) for f in files] if files else [HERE / "results" / f for f in POWER_RESULTS]
+    rows = [json.loads(x) for path in paths for x in open(path) if x.strip()]
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        base, *changes = r["scenario"].split("+")
+        if len(changes) != 1:
+            continue
+        key, _, e = changes[0].partition("=")
+        n = {"G": "G_Pa", "k_min": "k_min_per_s"}.get(key, key)
+        groups.setdefault((row_plan(r), base, n, float(e)), []).append(r)
+    w = lambda k, n: "[{:.0f}, {:.0f}]".format(*(100 * v for v in wilson(k, n)))  # noqa: E731
+    pc = lambda xs: f"{sum(xs)}/{len(xs)} {w(sum(xs), len(xs))}" if xs else "-"  # noqa: E731
+    print("| plan | base | parameter | true E, kJ/mol | campaigns (seeds) | its kind right [Wilson 95 %] "
+          "| all four kinds right | true E inside joint 95 % | all-Arrhenius slope significant "
+          "| alternative holds the truth | median alternative E ± half-width, kJ/mol |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    import numpy as np
+    for (plan, base, n, e), rs in sorted(groups.items()):
+        truth = scenario_laws(rs[0]["scenario"])[n].kind
+        kind_ok = [r["kinds"][n] == truth for r in rs]
+        e_in = [r["E_inside"][n] for r in rs if n in r["E_inside"]]
+        alt = [r["alternative"][n] for r in rs if n in r["alternative"]]
+        sig = [abs(a["z"]) > a.get("q", 1.96) for a in alt]
+        E_alt = np.median([a["E"] for a in alt]) / 1e3 if alt else float("nan")
+        hw = np.median([0.5 * (a["ci95"][1] - a["ci95"][0]) for a in alt]) / 1e3 if alt else float("nan")
+        seeds = sorted(r["seed"] for r in rs)
+        print(f"| {plan} | {base} | {SHORT[n]} | {e:g} | {len(rs)} ({seeds[0]}-{seeds[-1]}) | {pc(kind_ok)} "
+              f"| {pc([r['kinds_ok'] for r in rs])} | {pc(e_in) if e > 0 else '-'} | {pc(sig)} "
+              f"| {pc([a['inside'] for a in alt])} | {E_alt:.0f} ± {hw:.0f} |")
+
+
 def main() -> None:
+    if sys.argv[1:2] == ["--power"]:
+        power_table(sys.argv[2:])
+        return
     if sys.argv[1:2] == ["--plans"]:
         plans_table(by_plan(sys.argv[2:]))
         return

@@ -353,6 +353,32 @@ def test_coverage_subset_recovers_the_laws(tmp_path):
     assert all(a["inside"] for a in r["alternative"].values()), r["alternative"]
 
 
+def test_benchmark_scenarios_and_plans():
+    """bench_campaign's derived scenarios (the power study) and rate plans (the plan study):
+    ``sample+a=0`` is the a_const scenario's laws, ``+k_min=160`` changes only k_min's energy;
+    a plan label names the replicate factor of PLAN or the rates of another plan, and bad
+    ``--rates`` text is refused with the part it could not read."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_campaign as bc
+    assert bc.scenario_laws("sample+a=0") == bc.SCENARIOS["a_const"]
+    d = bc.scenario_laws("sample+k_min=160")
+    assert d["k_min_per_s"].kind == "arrhenius" and d["k_min_per_s"].activation_energy_J_mol == 160e3
+    assert d["k_min_per_s"].value == bc.SCENARIOS["sample"]["k_min_per_s"].value
+    assert {n: d[n] for n in ("G_Pa", "a", "m")} == {n: bc.SCENARIOS["sample"][n] for n in ("G_Pa", "a", "m")}
+    for bad in ("nope+a=1", "sample+b=1", "sample+a"):
+        with pytest.raises(KeyError):
+            bc.scenario_laws(bad)
+    assert bc.plan_label((370, 385, 400)) == "370-385-400_x1"
+    assert bc.plan_label((370, 385, 400), bc.plan_of(3)) == "370-385-400_x3"
+    plan = bc.parse_rates("5x1, 25x2,40x2")
+    assert plan == ((5.0, 1), (25.0, 2), (40.0, 2))
+    assert bc.plan_label((370, 400), plan) == "370-400_r5x1-25x2-40x2"
+    assert bc.row_plan({"temperatures_C": [370, 400], "plan": [[5, 1], [25, 2], [40, 2]]}) == "370-400_r5x1-25x2-40x2"
+    for bad in ("5x", "5,25x2", "0x1", "5x0"):
+        with pytest.raises(ValueError, match="--rates"):
+            bc.parse_rates(bad)
+
+
 def _init_offset(x):
     import plyfit.parallel as pp
     pp._test_offset = x
