@@ -229,6 +229,8 @@ def test_design_json_contract(design_doc):
     doc, out = design_doc
     assert {"current", "candidates", "recommended", "plan", "method"} <= set(doc)
     assert set(doc["current"]) == {"G_Pa", "k_min_per_s", "a", "m"}
+    import plyfit
+    assert doc["temperature_C"] == plyfit.load_card(ROOT / "configs" / "c_peek.yaml").temperature_C
     assert len(doc["candidates"]) == 3 * 2 * 2
     keys = {"rate_mm_min", "travel_mm", "replicates", "predicted_rel_halfwidth_pct", "score"}
     assert all(set(c) == keys for c in doc["candidates"])
@@ -297,6 +299,35 @@ def test_json_stdout_table_and_determinism(fit_dir, capsys):
 def _err(capsys):
     err = capsys.readouterr().err.strip().splitlines()
     return [e for e in err if "warning" not in e]
+
+
+def test_recordings_are_found_from_any_folder(fit_dir, tmp_path, monkeypatch):
+    """fit.json records each recording's absolute path beside its name as given; a fit folder
+    whose names are relative to a folder the design does not run in (a campaign's condition
+    folder, a fit run elsewhere) still finds them there, and still checks their SHA-256."""
+    import shutil
+    from plyfit.design.fitfolder import load_fit_folder
+    fj = json.loads((fit_dir / "fit.json").read_text())
+    for row in fj["recordings"]:
+        assert Path(row["path"]).is_absolute() and Path(row["path"]).samefile(row["file"])
+    moved = fit_dir.parent / "fit_copy"          # the same depth: the card's relative h(x) path holds
+    shutil.rmtree(moved, ignore_errors=True)
+    shutil.copytree(fit_dir, moved)
+    for row in fj["recordings"]:
+        row["file"] = "data/" + Path(row["file"]).name      # relative to a folder we are not in
+    (moved / "fit.json").write_text(json.dumps(fj))
+    monkeypatch.chdir(tmp_path)
+    ff = load_fit_folder(moved)
+    assert [Path(p) for p in ff.recording_paths] == [Path(r["path"]) for r in fj["recordings"]]
+    fj["recordings"][0]["sha256"] = "0" * 64                  # the file at the path is not the one fitted
+    (moved / "fit.json").write_text(json.dumps(fj))
+    with pytest.raises(Exception, match="differs"):
+        load_fit_folder(moved)
+    for row in fj["recordings"]:
+        row["path"] = None                                     # a fit.json written before the key
+    (moved / "fit.json").write_text(json.dumps(fj))
+    with pytest.raises(Exception, match="not found"):
+        load_fit_folder(moved)
 
 
 def test_bad_fit_folders_are_refused_in_one_line(fit_dir, tmp_path, capsys):

@@ -52,12 +52,17 @@ def _option(tokens: list[str], name: str) -> str | None:
     return None
 
 
-def _resolve(name: str, sha: str | None, folder: Path, where: str) -> Path:
+def _resolve(name: str, sha: str | None, folder: Path, where: str, path: str | None = None) -> Path:
+    """The recording ``name`` of fit.json: as given (absolute, or relative to the current folder,
+    the fit folder or its parent), else at its absolute ``path`` recorded by the fit (a fit run
+    from another folder, e.g. a campaign's condition folder); the first whose SHA-256 matches."""
     if name in ("-", "<stdin>"):
         raise UsageError("the fit read this recording from standard input; plyfit design needs the "
                          "recordings as files (rerun the fit with file names)", source=where)
     p = Path(name)
     tries = [p] if p.is_absolute() else [Path.cwd() / p, folder / p, folder.parent / p]
+    if path and Path(path).is_absolute() and Path(path) not in tries:
+        tries.append(Path(path))
     found = [t for t in tries if t.is_file()]
     if not found:
         raise UsageError(f"recording {name} named in fit.json not found (looked in "
@@ -99,7 +104,7 @@ def load_fit_folder(path: str | Path) -> FitFolder:
     segments = (doc.get("model") or {}).get("segments") or _option(tokens, "--segments") or 48
     paths, recs = [], []
     for row in doc["recordings"]:
-        p = _resolve(str(row.get("file")), row.get("sha256"), folder, str(fj))
+        p = _resolve(str(row.get("file")), row.get("sha256"), folder, str(fj), row.get("path"))
         rec = load_recording(p, columns=columns, rate_mm_min=float(rate) if rate else None, card=card)
         if abs(rec.rate_mm_min / float(row["rate_mm_min"]) - 1.0) > 1e-6:
             raise UsageError(f"recording {p} loads at {rec.rate_mm_min:g} mm/min, fit.json says "

@@ -68,6 +68,7 @@ def design_document(result: DesignResult, *, fit_dir: str | None = None, command
         "fit": fit_dir if fit_dir is not None else str(result.fit.path),
         "fit_command": doc.get("command"),
         "material": doc.get("material"),
+        "temperature_C": result.fit.card.temperature_C,
         "current": _hw(names, result.current.rel_halfwidth_pct),
         "current_reported": reported_rel_halfwidth(doc, names),
         "candidates": cands,
@@ -107,7 +108,8 @@ def summary_table(ddoc: dict, out: str | None, top: int = 10) -> str:
     short = [n.replace("_per_s", "").replace("_Pa", "") for n in names]
     w = max(8, max(len(s) for s in short) + 1)
     head = "".join(f"{s:>{w}}" for s in short)
-    lines = [f"{ddoc.get('material') or ''}: design for the fit in {ddoc['fit']} "
+    at = f" (the fit's card at {ddoc['temperature_C']:g} °C)" if ddoc.get("temperature_C") is not None else ""
+    lines = [f"{ddoc.get('material') or ''}{at}: design for the fit in {ddoc['fit']} "
              f"(relative 95 % half-width of each free parameter, %)"]
     lines.append(f"  {'':<34}{head}")
     lines.append(f"  {'now, linearised (as predicted)':<34}" + "".join(_f(ddoc["current"][n], w) for n in names))

@@ -1,6 +1,7 @@
 """The files of a fit (contract of ``plyfit fit``, issue 3 section 4), as pure functions of a result.
 
 ``DIR/fit.json``          everything below, machine-readable (see :func:`fit_document`);
+                          each recording's ``file`` as given and its absolute ``path``;
                           a varying-rate recording has ``"varying_rate": true`` and its
                           ``rate_mm_min`` is the mean rate of its history; each parameter has
                           ``ci95_total`` (the interval that also holds the uncertainty of
@@ -34,6 +35,14 @@ CONTRACT_KEYS = ("plyfit_version", "card", "recordings", "parameters", "correlat
                  "leave_one_rate_out")
 
 
+def _absolute(name) -> str | None:
+    """The absolute path of a recording named as the user gave it (relative to the folder the
+    command ran in), so that ``plyfit design`` finds it from any folder; None for standard input."""
+    if not name or str(name) in ("-", "<stdin>"):
+        return None
+    return str(Path(name).absolute())
+
+
 def fit_document(result: FitResult, predictor, *, card_path: str | None = None,
                  command: str | None = None, date: str | None = None,
                  loading_warnings: Sequence[str] = ()) -> dict:
@@ -63,8 +72,9 @@ def fit_document(result: FitResult, predictor, *, card_path: str | None = None,
         "card": card_path,
         "card_sha256": file_sha256(card_path) if card_path else None,
         "material": getattr(card, "name", None),
-        "recordings": [{k: r.get(k) for k in ("file", "rate_mm_min", "varying_rate", "specimen", "sha256",
-                                               "n_points", "n_grid", "rmse_kPa", "n_eff", "tau")}
+        "recordings": [{**{k: r.get(k) for k in ("file", "rate_mm_min", "varying_rate", "specimen", "sha256",
+                                                  "n_points", "n_grid", "rmse_kPa", "n_eff", "tau")},
+                        "path": _absolute(r.get("file"))}
                        for r in result.recordings],
         "parameters": params,
         "correlation": {"names": list(result.free),
