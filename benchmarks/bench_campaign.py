@@ -3,6 +3,11 @@
     nice -n 15 python benchmarks/bench_campaign.py --coverage 5   # 4 scenarios x 5 seeds, ~30-60 s each
     nice -n 15 python benchmarks/bench_campaign.py --coverage 5 --seed-offset 30 \
         --temperatures 360,370,380,390,400 --replicates 1     # another test plan (results per plan)
+    nice -n 15 python benchmarks/bench_campaign.py --coverage 5 --seed-offset 30 \
+        --rates 5x1,25x2,40x2,60x1,125x1                       # another rate plan (7 specimens)
+    nice -n 15 python benchmarks/bench_campaign.py --coverage 5 --seed-offset 60 \
+        --scenarios sample+a=0,sample+a=50,sample+a=100,sample+a=150,sample+a=200 \
+        --results benchmarks/results/campaign_power_370-385-400_x1.jsonl   # power study (one E varied)
     nice -n 10 python benchmarks/bench_campaign.py --speed --repeat 3   # sample campaign, --workers 1 vs 2
     nice -n 10 python benchmarks/bench_campaign.py --concurrency 3      # one job alone vs two at once
 
@@ -28,7 +33,10 @@ per-condition fit's RMSE (inside the range interpolated; its two ends extrapolat
 
 Scenarios: ``sample``, ``fast_kmin``, ``G_falls`` (SCENARIOS below) and ``a_const`` (k_min
 Arrhenius beside a constant a: the collinear pair with one slope truly zero, where a joint rule
-for correlated slopes could make a constant parameter Arrhenius). ``--seed-offset K`` runs
+for correlated slopes could make a constant parameter Arrhenius); derived scenarios
+``BASE+PARAM=E`` (scenario_laws: BASE's laws with PARAM's activation energy E kJ/mol, 0 for
+constant; the generator's draws depend on the seed only, so the sizes of one seed share their
+specimens and noise). ``--seed-offset K`` runs
 seeds K+1..K+N (fresh draws). PLYFIT_BENCH_KEEP=DIR pickles each campaign's per-condition
 fits; PLYFIT_BENCH_REPLAY=DIR reuses them (deterministic: the same as refitting) so that a
 change of the law criterion or the joint fit is judged on the same fits in a fraction of
