@@ -107,7 +107,10 @@ def plans_table(plans: dict[str, list[dict]]) -> None:
         seeds = sorted({r["seed"] for r in rows})
         alt = [_half_widths(rows, n)[0] for n in PARAMS]
         joint = [_half_widths(rows, n)[1] for n in PARAMS[:2]]
-        print(f"| {'/'.join(f'{t:g}' for t in temps)} × {per} | {len(rows)} ({seeds[0]}-{seeds[-1]}) "
+        rates = rows[0].get("plan", ((5, 2), (25, 2), (60, 1), (125, 2)))
+        what = (f"{'/'.join(f'{t:g}' for t in temps)} × {per}" if "_r" not in label else
+                f"{'/'.join(f'{t:g}' for t in temps)} × {per} ({', '.join(f'{r:g}×{n}' for r, n in rates)} mm/min)")
+        print(f"| {what} | {len(rows)} ({seeds[0]}-{seeds[-1]}) "
               f"| {pc(*c['kinds'])} | {pc(*c['E'])} | {c['alt'][0]}/{c['alt'][1]} | {c['mid'][0]}/{c['mid'][1]} "
               f"| {c['end'][0]}/{c['end'][1]} | {' / '.join(map(hw, alt))} ({' / '.join(map(hw, joint))}) |")
     print("\nPer scenario (all four kinds right; true E inside joint 95 %) and per parameter (kind right):\n")
