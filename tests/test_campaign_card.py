@@ -142,6 +142,49 @@ def test_simulate_at_another_temperature(tmp_path):
     assert rc == 0 and "has no temperature_laws" in se
 
 
+def test_fit_diagnose_and_export_take_the_temperature(tmp_path):
+    """``--temperature`` evaluates the card there in fit, diagnose and export as in simulate:
+    recordings made at 392 C, refused against the card's 385 C (more than 5 K), are fitted
+    without a temperature warning at -T 392, the fitted card is at 392 C and the command line that fit.json records
+    repeats the option; export.json carries the temperature and the laws' values there."""
+    import json
+    p = card_file(tmp_path, 385)
+    data = tmp_path / "T392"
+    data.mkdir()
+    for r in (5, 25, 125):
+        rc, so, se = run(["simulate", p, "-r", r, "-T", "392", "-d", "1.5", "-n", "120"])
+        assert rc == 0, se
+        (data / f"V{r}.csv").write_text(so)
+    files = sorted(data.glob("*.csv"))
+    quick = ["--starts", "0", "--no-profiles", "--no-loro", "--segments", "8", "--grid-points", "40", "--free", "G"]
+    rc, _, se = run(["fit", p, *files, "--out", tmp_path / "f385", *quick, "-q"])
+    assert rc == 2 and "differs from the card's 385 C by 7 K" in se, se     # refused: more than 5 K
+    rc, _, se = run(["fit", p, *files, "-T", "392", "--out", tmp_path / "f392", *quick, "-q"])
+    assert rc == 0 and "differs from the card's" not in se, se
+    fitted = yaml.safe_load((tmp_path / "f392" / "card.fitted.yaml").read_text())
+    assert fitted["temperature_C"] == 392.0
+    assert fitted["parameters"]["k_min_per_s"] == pytest.approx(arr(0.75, 80e3, 392.0), rel=1e-12)  # not fitted
+    doc = json.loads((tmp_path / "f392" / "fit.json").read_text())
+    assert "--temperature 392" in doc["command"]
+    rc, so, se = run(["export", p, "-T", "392", "--format", "table", "--no-figure", "--out", tmp_path / "e", "--json"])
+    assert rc == 0, se
+    ex = json.loads(so)
+    assert ex["temperature_C"] == 392.0
+    assert ex["parameters"]["a"] == pytest.approx(arr(4.6, 50e3, 392.0), rel=1e-12)
+    assert ex["parameters"]["G_Pa"] == 520.0
+    # a temperature the card cannot be evaluated at: one line, exit 2, nothing written
+    raw = yaml.safe_load(p.read_text())
+    raw["viscosity"]["temperature_range_C"] = [360, 400]
+    q = tmp_path / "ranged.yaml"
+    q.write_text(yaml.safe_dump(raw))
+    for cmd in (["fit", q, *files, "-T", "430", "--out", tmp_path / "bad", *quick],
+                ["export", q, "-T", "430", "--format", "table", "--out", tmp_path / "bad"],
+                ["diagnose", q, *files, "-T", "430", "--out", tmp_path / "bad"]):
+        rc, _, se = run(cmd)
+        assert rc == 2 and len(se.strip().splitlines()) == 1 and "viscosity" in se, (cmd[0], se)
+        assert not (tmp_path / "bad").exists()
+
+
 @pytest.mark.parametrize("command", [
     ["export", "{card}", "--format", "c", "--segments", "2", "--no-figure", "--out", "{out}", "-q"],
     ["export", "{card}", "--format", "c", "--segments", "2", "--no-figure", "--out", "{out}", "--json"],

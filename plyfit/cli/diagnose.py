@@ -12,18 +12,21 @@ import typer
 from ..errors import UsageError
 from ..io.outputs import OutputDir
 from .loading import (ColumnsOption, EncodingOption, HeaderRowOption, LoadOptions, RateOption,
-                      SkipRowsOption, UnitsRowOption, load_card_for_command, load_for_command)
+                      SkipRowsOption, TemperatureOption, UnitsRowOption, load_card_for_command,
+                      load_for_command)
 from .app import Progress, app, format_option
 from ..plots.style import check_format, figure_path, reproducible_files
 
 
 def _command_line(card_path, recordings, out, workers, max_effects, seed, effects,
-                  loading: LoadOptions) -> str:
+                  loading: LoadOptions, temperature=None) -> str:
     parts = ["plyfit", "diagnose", str(card_path), *map(str, recordings), "--out", str(out),
              "--max-effects", str(max_effects), "--seed", str(seed)]
     if effects:
         parts += ["--effects", effects]
     parts += loading.command_args()
+    if temperature is not None:
+        parts += ["--temperature", f"{temperature:g}"]
     return " ".join(shlex.quote(p) for p in parts)
 
 
@@ -67,6 +70,7 @@ def diagnose_cmd(
     header_row: HeaderRowOption = None,
     units_row: UnitsRowOption = False,
     encoding: EncodingOption = None,
+    temperature: TemperatureOption = None,
     force: bool = typer.Option(False, "--force", help="Replace an existing output folder."),
     as_json: bool = typer.Option(False, "--json", help="Print diagnosis.json to stdout instead of the summary."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress and no summary (warnings still "
@@ -94,7 +98,7 @@ def diagnose_cmd(
     if max_effects < 0:
         raise UsageError(f"--max-effects must be >= 0, got {max_effects}")
     chosen = _chosen_effects(effects)
-    card, card_warnings = load_card_for_command(card_path)
+    card, card_warnings = load_card_for_command(card_path, temperature=temperature)
     out_dir = OutputDir(out, force)
     out_dir.check()
     progress = Progress(quiet)
@@ -102,7 +106,7 @@ def diagnose_cmd(
                           units_row=units_row, encoding=encoding)
     recs, loading_warnings = load_for_command(recordings, card, loading, progress)
     loading_warnings = card_warnings + loading_warnings
-    command = _command_line(card_path, recordings, out, workers, max_effects, seed, effects, loading)
+    command = _command_line(card_path, recordings, out, workers, max_effects, seed, effects, loading, temperature)
     diag = diagnose(card, recs, max_effects=max_effects, workers=workers, seed=seed, effects=chosen,
                     final_profiles=not no_profiles, progress=progress, card_path=str(card_path),
                     command=command, scheduler=scheduler)

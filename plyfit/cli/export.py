@@ -12,7 +12,7 @@ from ..errors import UsageError
 from ..export.common import FORMATS
 from ..io.outputs import OutputDir
 from .app import app, warn
-from .loading import load_card_for_command
+from .loading import TemperatureOption, load_card_for_command
 
 
 @app.command("export")
@@ -26,6 +26,7 @@ def export_cmd(
     segments: Optional[int] = typer.Option(None, "--segments", "-N", help="Force this many segments "
                                            "(the export reports the error reached)."),
     no_figure: bool = typer.Option(False, "--no-figure", help="Skip the verification figure."),
+    temperature: TemperatureOption = None,
     force: bool = typer.Option(False, "--force", help="Replace an existing output folder."),
     as_json: bool = typer.Option(False, "--json", help="Print export.json to stdout."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No summary on stderr."),
@@ -36,13 +37,15 @@ def export_cmd(
 
         plyfit export configs/c_peek.yaml --format c --segments 10 --out law_c
 
+        plyfit export camp/card.campaign.yaml --temperature 392 --format table --out law_392C
+
     Files: c: plyfit_law.h, plyfit_law.c; abaqus: vfriction_plyfit.f; table: tau_d.csv,
     tau_steady.csv; python: plyfit_law.py; always export.json and verification.png (the law
     beside plyfit simulate on a forming-like history).
     """
     if fmt not in FORMATS:
         raise UsageError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
-    card, _ = load_card_for_command(card_path)
+    card, _ = load_card_for_command(card_path, temperature=temperature)
     out_dir = OutputDir(out, force)
     out_dir.check()
     from ..export.run import export

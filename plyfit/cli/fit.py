@@ -12,7 +12,8 @@ import typer
 from ..errors import ComputationError, UsageError
 from ..io.outputs import OutputDir
 from .loading import (ColumnsOption, EncodingOption, HeaderRowOption, LoadOptions, RateOption,
-                      SkipRowsOption, UnitsRowOption, load_card_for_command, load_for_command)
+                      SkipRowsOption, TemperatureOption, UnitsRowOption, load_card_for_command,
+                      load_for_command)
 from .app import Progress, app, format_option
 from ..plots.style import check_format
 
@@ -21,7 +22,7 @@ WEIGHTS = ("equal", "scatter")
 
 
 def _command_line(card_path, recordings, out, free, seed, starts, robust, init, weights, no_profiles,
-                  no_loro, segments, grid_points, loading: LoadOptions, bootstrap=0) -> str:
+                  no_loro, segments, grid_points, loading: LoadOptions, bootstrap=0, temperature=None) -> str:
     """A canonical command line that reproduces the fit (recorded in fit.json and the card)."""
     parts = ["plyfit", "fit", str(card_path), *map(str, recordings)]
     parts += ["--out", str(out)] if out is not None else ["--json"]
@@ -34,6 +35,8 @@ def _command_line(card_path, recordings, out, free, seed, starts, robust, init, 
     if no_loro:
         parts.append("--no-loro")
     parts += loading.command_args()
+    if temperature is not None:
+        parts += ["--temperature", f"{temperature:g}"]
     if bootstrap:
         parts += ["--interlayer-bootstrap", str(bootstrap)]
     return " ".join(shlex.quote(p) for p in parts)
@@ -119,6 +122,7 @@ def fit_cmd(
     header_row: HeaderRowOption = None,
     units_row: UnitsRowOption = False,
     encoding: EncodingOption = None,
+    temperature: TemperatureOption = None,
     interlayer_bootstrap: int = typer.Option(0, "--interlayer-bootstrap", metavar="N", help="Also refit over N "
                                              "other realisations of h(x) and report ci95_total, the interval "
                                              "that holds the uncertainty of h(x) too (about 1 s per realisation "
@@ -136,6 +140,8 @@ def fit_cmd(
         plyfit fit configs/c_peek.yaml sample_data/c_peek/*.csv --out fit_peek
 
         plyfit simulate configs/c_peek.yaml --rate 25 | plyfit fit configs/c_peek.yaml - --json
+
+        plyfit fit camp/card.campaign.yaml T392/*.csv --temperature 392 --out fit_392C
     """
     from ..fit import BasePredictor, fit
     from ..fit.predictor import base_specs, resolve_names
@@ -143,7 +149,7 @@ def fit_cmd(
     fig_format = check_format(fig_format)
     _check_options(init=init, weights=weights, starts=starts, segments=segments, grid_points=grid_points,
                    bootstrap=interlayer_bootstrap, out=out, as_json=as_json)
-    card, card_warnings = load_card_for_command(card_path)
+    card, card_warnings = load_card_for_command(card_path, temperature=temperature)
     free_names = resolve_names(free, base_specs(card.parameters))
     out_dir = OutputDir(out, force) if out is not None else None
     if out_dir is not None:
@@ -154,7 +160,8 @@ def fit_cmd(
     recs, loading_warnings = load_for_command(recordings, card, loading, progress)
     warnings = card_warnings + loading_warnings + _effects_note(card, progress)
     command = _command_line(card_path, recordings, out, free, seed, starts, robust, init, weights,
-                            no_profiles, no_loro, segments, grid_points, loading, interlayer_bootstrap)
+                            no_profiles, no_loro, segments, grid_points, loading, interlayer_bootstrap,
+                            temperature)
     predictor = BasePredictor(card, recs, segments=segments, grid_points=grid_points)
     result = fit(predictor, free=free_names, seed=seed, n_starts=starts, robust=robust, init=init,
                  weights=weights, profiles=not no_profiles, leave_one_rate_out=not no_loro,

@@ -25,6 +25,10 @@ SkipRowsOption = Annotated[int, typer.Option(
     "that do not start with '#').")]
 HeaderRowOption = Annotated[Optional[int], typer.Option(
     "--header-row", help="Line number (1 = first) of the column header in each recording.")]
+TemperatureOption = Annotated[Optional[float], typer.Option(
+    "--temperature", "-T", metavar="C", help="Evaluate the card at this temperature [C] first: eta0 by its "
+    "Arrhenius shift, G, k_min, a, m (and tau_c2, tau_y) by its temperature_laws (plyfit campaign's "
+    "card.campaign.yaml); a warning outside the laws' range.")]
 UnitsRowOption = Annotated[bool, typer.Option(
     "--units-row", help="The line under the header holds the units (e.g. 's;mm;kN'); detected "
     "without this flag when every cell of it is a unit.")]
@@ -97,12 +101,22 @@ def note_card_warnings(card, card_path, note=warn) -> list[str]:
     return lines
 
 
-def load_card_for_command(card_path, note=warn):
-    """Load the card of a command and report its warnings (:func:`note_card_warnings`).
+def load_card_for_command(card_path, note=warn, temperature: float | None = None):
+    """Load the card of a command, evaluated at ``temperature`` [C] when given (``--temperature``:
+    :func:`plyfit.io.temperature_laws.card_at_temperature`), and report its warnings
+    (:func:`note_card_warnings`, of the card at that temperature).
 
     Returns ``(card, warning_lines)``.
     """
     from ..io.card import load_card
+    from ..io.temperature_laws import card_at_temperature
 
     card = load_card(card_path)
-    return card, note_card_warnings(card, card_path, note)
+    lines = []
+    if temperature is not None:
+        card = card_at_temperature(card, temperature)
+        if not card.raw.get("temperature_laws"):
+            lines.append(f"{card_path}: has no temperature_laws: G, k_min, a, m, tau_c2 and tau_y are the card's; "
+                         f"only eta0 follows the temperature ({temperature:g} C)")
+            note(lines[-1])
+    return card, lines + note_card_warnings(card, card_path, note)

@@ -9,15 +9,14 @@ from typing import List, Optional
 import typer
 
 from .. import __version__
-from ..io.card import load_card
 from ..errors import UsageError
 from ..physics.interlayer import Interlayer
 from ..physics.model import SlidingHistory
 from ..simulation import (card_effects, curve_summary, simulate_history, states_csv, synthetic_recordings,
                           with_interlayer)
 from ..io.outputs import OutputDir
-from .app import app, format_option, warn
-from .loading import note_card_warnings
+from .app import app, format_option
+from .loading import TemperatureOption, load_card_for_command
 from ..io.histories import load_history
 from ..plots.style import check_format
 
@@ -35,9 +34,7 @@ def simulate_cmd(
                                            "Z^a, Z^d, Z^s and V_s/V for these thicknesses (Figs. 6, 10a)."),
     noise_kpa: float = typer.Option(0.0, "--noise-kPa", help="Add white noise of this s.d. [kPa] (synthetic data)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the noise."),
-    temperature: Optional[float] = typer.Option(None, "--temperature", "-T", help="Evaluate the card at this "
-                                                "temperature [C]: eta0 by its Arrhenius shift, G, k_min, a, m "
-                                                "(and tau_c2, tau_y) by its temperature_laws (plyfit campaign)."),
+    temperature: TemperatureOption = None,
     force: bool = typer.Option(False, "--force", help="Replace an existing output folder."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary JSON to stdout."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress output."),
@@ -54,7 +51,7 @@ def simulate_cmd(
         plyfit simulate camp/card.campaign.yaml --temperature 392 --rate 25 > V25_392C.csv
     """
     fig_format = check_format(fig_format)
-    card = _card_at(card_path, temperature)
+    card, _ = load_card_for_command(card_path, temperature=temperature)
     h_um = _check_options(points, noise_kpa, states_h, out, as_json)
     hists = [SlidingHistory.constant(r, displacement_mm) for r in rate]
     hists += [load_history(p) for p in history]
@@ -101,20 +98,6 @@ def simulate_cmd(
             sys.stderr.write(f"{s['rate_mm_min']:8.3g} mm/min  peak {s['peak_kPa']:7.2f} kPa at "
                              f"{s['displacement_at_peak_mm']:.2f} mm, final {s['final_kPa']:7.2f} kPa\n")
         sys.stderr.write(f"wrote {len(curves)} recording(s) to {out}\n")
-
-
-def _card_at(card_path: Path, temperature: float | None):
-    """The card, evaluated at ``--temperature`` if given; its warnings reported."""
-    from ..io.temperature_laws import card_at_temperature
-
-    card = load_card(card_path)
-    if temperature is not None:
-        card = card_at_temperature(card, temperature)
-        if not card.raw.get("temperature_laws"):
-            warn(f"{card_path} has no temperature_laws: G, k_min, a, m, tau_c2 and tau_y are the "
-                 "card's; only eta0 follows the temperature")
-    note_card_warnings(card, card_path)   # of the card at the temperature simulated
-    return card
 
 
 def _check_options(points: int, noise_kpa: float, states_h: str | None, out, as_json: bool) -> list[float]:

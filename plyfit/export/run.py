@@ -25,7 +25,9 @@ def export(card, fmt: str, stage: Path, *, tolerance_pct: float = 1.0, segments:
     files = TARGETS[fmt].write(model, stage)
     doc = {
         "plyfit_version": __version__, "format": fmt, "card": card_path, "card_sha256": model.card_sha256,
-        "material": card.name, "files": list(files),
+        "material": card.name, "temperature_C": card.temperature_C,
+        "parameters": {n: float(getattr(card.parameters, n)) for n in ("G_Pa", "k_min_per_s", "a", "m")},
+        "files": list(files),
         "reduction": reduction.as_dict(),
         "state_size": model.state_size,
         "temperature_shift": model.constants.has_temperature_shift,
