@@ -220,8 +220,11 @@ def _replayed(camp, kept: Path, settings=None):
         run._condition_stage = real
 
 
+ALL_ARRHENIUS = "laws:\n" + "".join(f"  {n}: arrhenius\n" for n in ("G_Pa", "k_min_per_s", "a", "m"))
+
+
 def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settings=None,
-        temperatures_C=TEMPERATURES_C, viscosity_range_C=VISCOSITY_RANGE_C) -> dict:
+        temperatures_C=TEMPERATURES_C, viscosity_range_C=VISCOSITY_RANGE_C, laws_block: str = "") -> dict:
     """Generate and fit one campaign; the score of the study (module docstring).
 
     ``plan``: ((rate mm/min, specimens), ...) at every temperature of ``temperatures_C`` [C];
@@ -231,7 +234,8 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
     truth = scenario_laws(scenario)
     temperatures_C = tuple(float(t) for t in temperatures_C)
     card = study_card(Path(folder) / "card", viscosity_range_C)
-    path = mcd.write_campaign(folder, seed=seed, plan=plan, fit_block=fit_block, temperatures=temperatures_C,
+    path = mcd.write_campaign(folder, seed=seed, plan=plan, fit_block=fit_block, laws_block=laws_block,
+                              temperatures=temperatures_C,
                               card_path=card, generator=independent_generator(scenario),
                               name=f"bench {scenario} seed {seed}")
     t0 = time.perf_counter()
@@ -293,7 +297,7 @@ def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settin
     kinds = {n: laws[n]["kind"] for n in truth}
     kinds_before = {n: before[n].kind for n in truth}
     rule = laws[names[0]]["evidence"].get("kind_rule", "inflate")
-    return {"scenario": scenario, "seed": seed, "kind_rule": rule,
+    return {"scenario": scenario, "seed": seed, "kind_rule": rule, "laws_given": laws_block or None,
             "truth": {n: {"kind": law.kind, "activation_energy_J_mol": law.activation_energy_J_mol
                           if law.kind == "arrhenius" else 0.0} for n, law in truth.items()}, "temperatures_C": list(temperatures_C),
             "plan": [list(x) for x in plan], "n_recordings": len(temperatures_C) * sum(n for _, n in plan),
@@ -332,7 +336,7 @@ def held_out_end(r: dict, temperature_C: float) -> bool:
 
 
 def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0,
-             temperatures_C=TEMPERATURES_C, plan=PLAN) -> list[dict]:
+             temperatures_C=TEMPERATURES_C, plan=PLAN, laws_block: str = "") -> list[dict]:
     """Seeds seed_offset + 1 .. seed_offset + n_seeds of every scenario (module docstring), the
     rate plan ``plan`` ((rate mm/min, specimens), ...) at every temperature of ``temperatures_C`` [C]."""
     from bench_fit import wilson
@@ -348,7 +352,7 @@ def coverage(n_seeds: int, scenarios, results_path: Path, seed_offset: int = 0,
                 continue
             tmp = Path(tempfile.mkdtemp(prefix="bench-campaign-"))
             try:
-                r = one(sc, seed, tmp, plan=plan, temperatures_C=temperatures_C)
+                r = one(sc, seed, tmp, plan=plan, temperatures_C=temperatures_C, laws_block=laws_block)
             finally:
                 shutil.rmtree(tmp, ignore_errors=True)
             if r is None:                 # --replay-only and no kept fits
@@ -635,6 +639,10 @@ def main() -> None:
                     help="--coverage: multiplies PLAN's specimens per rate at every temperature")
     ap.add_argument("--rates", default=None,
                     help="--coverage: another rate plan, RATExSPECIMENS by commas (e.g. 5x1,25x2,40x2,60x1,125x1)")
+    ap.add_argument("--all-arrhenius", action="store_true",
+                    help="--coverage: the campaign file gives every parameter Arrhenius (laws:), so the joint fit "
+                         "estimates all four activation energies from the curves (default results: "
+                         "campaign_allarrhenius_<plan>.jsonl)")
     ap.add_argument("--kind-rule", default=None, help="plyfit.campaign.laws kind rule (KIND_RULES)")
     ap.add_argument("--replay-only", action="store_true",
                     help="with PLYFIT_BENCH_REPLAY: skip the campaigns without kept fits")
@@ -672,9 +680,11 @@ def main() -> None:
         label = plan_label(temps, plan)
         print(f"coverage: plan {label}: {plan} at {temps} C; "
               f"{FIT.strip()}; viscosity range stated {VISCOSITY_RANGE_C} C", flush=True)
-        a.results = a.results or ROOT / "benchmarks" / "results" / f"campaign_plans_{label}.jsonl"
+        a.results = a.results or ROOT / "benchmarks" / "results" / (
+            f"campaign_allarrhenius_{label}.jsonl" if a.all_arrhenius else f"campaign_plans_{label}.jsonl")
         a.results.parent.mkdir(parents=True, exist_ok=True)
-        coverage(a.coverage, a.scenarios.split(","), a.results, a.seed_offset, temps, plan)
+        coverage(a.coverage, a.scenarios.split(","), a.results, a.seed_offset, temps, plan,
+                 ALL_ARRHENIUS if a.all_arrhenius else "")
     if a.speed:
         speed(a.workers, a.repeat)
     if a.concurrency:
