@@ -205,6 +205,7 @@ class _Selected:
     loro_current: dict | None = None
     data_map: object = None
     parsimony: dict = field(default_factory=dict)
+    shape_rival: dict | None = None
 
 
 def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int = 1, seed: int = 0,
@@ -235,6 +236,7 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
         state0 = _fit_baseline(run)
         loc = _locate(run, state0)
         sel = _select(run, state0, loc)
+        _shape_rival(run, loc, sel)
         not_ident = _identifiability(run, loc, sel)
     except BaseException:
         run.runner.terminate()          # Ctrl-C, SIGTERM, an error: no worker outlives this call
@@ -249,6 +251,7 @@ def diagnose(card, recordings: Sequence, *, max_effects: int = 2, workers: int =
     doc["ambiguous"] = _clean(ambiguous)
     doc["separating_test"] = separating
     doc["parsimony"] = _clean(sel.parsimony) or None
+    doc["interlayer_shape"] = _clean(sel.shape_rival)
     doc["adequacy"] = _clean({"baseline": _public(sel.adequacy_baseline), "final": _public(adq),
                               "noise": adequacy.noise_report(loc.locator)})
     return Diagnosis(document=doc, baseline=state0, final=sel.current, final_result=final_res,
@@ -614,6 +617,45 @@ def _all_singles(sel: _Selected, M: dict, locator=None) -> list:
     return out
 
 
+def _shape_rival(run: _Run, loc: _Located, sel: _Selected) -> None:
+    """Check the model's findings against the card's h(x) of another shape
+    (:mod:`plyfit.diagnose.interlayer_shape`): the data-informed model with the log-spread of
+    h(x) free instead of the found effects, refitted from several starts. It is a rival when it
+    explains the data about as well: delta AICc (its parameters against the model's, on the
+    replicate-aware n_eff of the better fit, as for every comparison of a step) at most
+    :data:`AMBIGUITY_DAIC` above the model's. Recorded in ``sel.shape_rival`` (the verdict
+    becomes ``ambiguous``, :func:`_ambiguity`)."""
+    from . import interlayer_shape
+    found = [n for n in sel.current["effects"] if n not in sel.data_state["effects"]]
+    if not sel.findings_model or not found:
+        return
+    shape = _refit_candidates(run, sel.data_state, [([interlayer_shape.NAME], {})], sel.fixed,
+                              "interlayer shape")[0]
+    record = {"effects_checked": found, "converged": bool(shape.get("converged"))}
+    if shape.get("converged"):
+        n_eff = select.common_n_eff([sel.current, shape], loc.locator)
+        d = select.delta_aicc(n_eff, sel.current["cost"], shape["cost"], len(sel.current["free"]),
+                              len(shape["free"]))
+        s = float(shape["values"][interlayer_shape.PARAMETER])
+        ci = (shape.get("ci95") or {}).get(interlayer_shape.PARAMETER)
+        record.update(delta_aicc_against_findings=d, n_eff=n_eff, rmse_kPa=shape["rmse_kPa"],
+                      rmse_kPa_findings=sel.current["rmse_kPa"], log_spread=s, log_spread_ci95=ci,
+                      rival=bool(d <= AMBIGUITY_DAIC), criterion=f"delta AICc <= {AMBIGUITY_DAIC:g}")
+    sel.shape_rival = record
+
+
+def _shape_candidate(rec: dict) -> dict:
+    """The ``ambiguous`` entry of the interlayer-shape rival (no catalogue effect)."""
+    from . import interlayer_shape
+    s = rec["log_spread"]
+    return {"effects": [], "rmse_kPa": _r(rec["rmse_kPa"]),
+            "parameters": {interlayer_shape.PARAMETER: _r(s)},
+            "interpretation": (f"no effect: the specimens' h(x) {'narrower' if s < 1 else 'wider'} in log than the "
+                               f"card's by the factor {s:.3g} (h' = c g (h/g)^s at the card's viscous level)"),
+            "evidence": {"delta_aicc_against_findings": _r(rec["delta_aicc_against_findings"]),
+                         "log_spread_ci95": rec.get("log_spread_ci95"), "n_eff": _r(rec["n_eff"])}}
+
+
 def _data_loro(run: _Run, sel: _Selected) -> dict:
     if sel.loro_data is None:
         st = sel.data_state
@@ -824,11 +866,22 @@ def _ambiguity(run: _Run, sel: _Selected, findings: list[dict]) -> tuple[list, s
     at most three, and the measurement that would decide; plus the look-alikes the data
     cannot tell apart in principle (an offset found by the model without samples at rest:
     a tau_y other than the card's fits the same)."""
+    shape = sel.shape_rival if (sel.shape_rival or {}).get("rival") else None
     if sel.ambiguous:
         amb = sel.ambiguous[0]
         best, rivals = amb["best"], amb["rivals"]
         cands = [_candidate(best, amb["current"])] + [_candidate(r, amb["current"]) for r in rivals]
+        if shape and len(cands) < 3:
+            cands.append(_shape_candidate(shape))
         return cands[:3], _separating_test(best.effects, rivals[0].effects)
+    if shape and findings:
+        from . import interlayer_shape
+        model = [f for f in findings if f["effect"] in shape["effects_checked"]]
+        first = {"effects": [f["effect"] for f in model] or list(shape["effects_checked"]),
+                 "rmse_kPa": _r(shape["rmse_kPa_findings"]),
+                 "parameters": {k: v.get("value") for f in model for k, v in f["parameters"].items()},
+                 "evidence": {f["effect"]: f.get("evidence", {}) for f in model}}
+        return [first, _shape_candidate(shape)], interlayer_shape.SEPARATING_TEST
     # samples before motion that measure the load-cell zero: at rest (datachecks.hold_at_rest)
     has_pre = any((datachecks.hold_at_rest(r) or {}).get("at_rest") for r in run.base.recordings)
     for f in findings:

@@ -107,13 +107,20 @@ def _base() -> BasePredictor:
     return _CTX["base"]
 
 
+def model_effect(name: str):
+    """A catalogue effect, or the interlayer-shape rival (:mod:`plyfit.diagnose.interlayer_shape`),
+    which refits like one but is not in the catalogue."""
+    from . import interlayer_shape
+    return interlayer_shape.SHAPE if name == interlayer_shape.NAME else get_effect(name)
+
+
 def build_model(effect_names: Sequence[str], values: dict | None = None,
                 base: BasePredictor | None = None) -> EffectModel:
     """The model with ``effect_names``, its specs started at ``values`` (clipped to bounds)."""
     base = base or _base()
     values = values or {}
     specs = [s.with_value(min(max(values.get(s.name, s.value), s.lower), s.upper)) for s in base.specs]
-    effects = [get_effect(n) for n in effect_names]
+    effects = [model_effect(n) for n in effect_names]
     start = {}
     for e in effects:
         for p in e.parameters:
@@ -126,7 +133,7 @@ def _free_of(effect_names, fixed=()) -> list[str]:
     """Free parameters: the baseline's and the effects', minus those ``fixed`` (measured in the data)."""
     free = list(_CTX["free"])
     for n in effect_names:
-        free += [p for p in get_effect(n).parameter_names if p not in fixed]
+        free += [p for p in model_effect(n).parameter_names if p not in fixed]
     return free
 
 
