@@ -73,6 +73,8 @@ def test_the_hidden_slack_is_named_and_the_fit_improves(diagnosed):
     assert f["evidence"]["held_out_rmse_after"] < f["evidence"]["held_out_rmse_before"]
     assert any(c["significant"] and c["phase"] == "start-up" for c in doc["mismatch"])
     assert not any(c["significant"] for c in doc["final"]["mismatch"])
+    # checked against the card's h(x) of another shape, which does not take the slack's place
+    assert doc["interlayer_shape"]["effects_checked"] == ["slack"] and doc["interlayer_shape"]["rival"] is False
     # the fitted card carries the effect and is readable by plyfit
     import plyfit
     card = plyfit.load_card(out / "card.fitted.yaml")

@@ -17,9 +17,14 @@ Verdict (decided here):
   :data:`AMBIGUITY_HELD_OUT`; across kinds, a model of two effects that does not beat a
   single effect significant on its own by :data:`PARSIMONY_DAIC`, or whose effects largely
   cancel, :func:`_parsimony`; or a load-cell offset without samples at rest, the same as
-  another tau_y). ``ambiguous`` lists the candidates best first (at most three, each
+  another tau_y; or the card's h(x) of another shape, :func:`_shape_rival`, refitted in place
+  of the found effects, within :data:`AMBIGUITY_DAIC` of them or better -- an entry with
+  ``"effects": []`` and its fitted ``interlayer_log_spread``, first when its AICc is lower).
+  ``ambiguous`` lists the candidates best first (at most three, each
   ``{"effects", "evidence", "rmse_kPa"}``), ``separating_test`` says in words which
-  measurement would decide, ``findings`` holds the best candidate's effects.
+  measurement would decide, ``findings`` holds the best candidate's effects (none but the
+  data checks' when the h(x) shape is first). ``interlayer_shape`` reports that check
+  whenever the model found an effect.
 * ``explained`` -- no significant cell is left and there is at least one finding (from the
   model comparison or from the checks on the recordings themselves).
 * ``no_mismatch`` -- no significant cell in the baseline and no finding; ``findings`` is
@@ -619,29 +624,66 @@ def _all_singles(sel: _Selected, M: dict, locator=None) -> list:
 
 def _shape_rival(run: _Run, loc: _Located, sel: _Selected) -> None:
     """Check the model's findings against the card's h(x) of another shape
-    (:mod:`plyfit.diagnose.interlayer_shape`): the data-informed model with the log-spread of
-    h(x) free instead of the found effects, refitted from several starts. It is a rival when it
-    explains the data about as well: delta AICc (its parameters against the model's, on the
-    replicate-aware n_eff of the better fit, as for every comparison of a step) at most
-    :data:`AMBIGUITY_DAIC` above the model's. Recorded in ``sel.shape_rival`` (the verdict
-    becomes ``ambiguous``, :func:`_ambiguity`)."""
+    (:mod:`plyfit.diagnose.interlayer_shape`), when the model found an effect or is left with
+    structured misfit. Three models, each refitted from several starts, compared by delta AICc
+    (all their parameters, on the replicate-aware n_eff of the best fit, as every comparison of
+    a step): F, the model with its findings (the card's h(x)); S, the data-informed model with
+    the log-spread of h(x) free instead of the found effects; FS, the findings with the
+    log-spread free.
+
+    * S more than :data:`AMBIGUITY_DAIC` worse than F: the card's h(x) is no rival.
+    * Otherwise, FS better than S by more than :data:`AMBIGUITY_DAIC`: the effects are needed
+      beyond the shape; the findings stand (the shape is reported, not a rival).
+    * Otherwise the shape is a rival (``ambiguous``, :func:`_ambiguity`): listed after the
+      findings, or first -- the findings then withdrawn -- when S is better than F by more
+      than :data:`AMBIGUITY_DAIC` (:func:`_shape_first`). Where F is left with structured
+      misfit, S must also leave no significant cell and pass the adequacy test.
+
+    Recorded in ``sel.shape_rival`` (diagnosis.json ``interlayer_shape``)."""
     from . import interlayer_shape
-    found = [n for n in sel.current["effects"] if n not in sel.data_state["effects"]]
-    if not sel.findings_model or not found:
+    found = [n for n in sel.current["effects"] if n not in sel.data_state["effects"]] if sel.findings_model else []
+    misfit_left = bool(sel.cur_map.significant) or not sel.adequacy.get("adequate", True)
+    if not found and not misfit_left:
         return
-    shape = _refit_candidates(run, sel.data_state, [([interlayer_shape.NAME], {})], sel.fixed,
-                              "interlayer shape")[0]
+    jobs = [([interlayer_shape.NAME], {})]
+    if found:
+        jobs.append((found + [interlayer_shape.NAME], {n: v for n, v in sel.current["values"].items()}))
+    fits = _refit_candidates(run, sel.data_state, jobs, sel.fixed, "interlayer shape")
+    shape, both = fits[0], (fits[1] if found else None)
     record = {"effects_checked": found, "converged": bool(shape.get("converged"))}
     if shape.get("converged"):
-        n_eff = select.common_n_eff([sel.current, shape], loc.locator)
-        d = select.delta_aicc(n_eff, sel.current["cost"], shape["cost"], len(sel.current["free"]),
-                              len(shape["free"]))
+        ok = [f for f in (sel.current, shape, both) if f is not None and f.get("converged")]
+        n_eff = select.common_n_eff(ok, loc.locator)
+        k = lambda f: len(f["free"])  # noqa: E731
+        d = select.delta_aicc(n_eff, sel.current["cost"], shape["cost"], k(sel.current), k(shape))
+        d_both = (select.delta_aicc(n_eff, shape["cost"], both["cost"], k(shape), k(both))
+                  if both is not None and both.get("converged") else None)
         s = float(shape["values"][interlayer_shape.PARAMETER])
         ci = (shape.get("ci95") or {}).get(interlayer_shape.PARAMETER)
+        model = [None if m is None else np.asarray(m) for m in shape["model_kPa"]]
+        smap = loc.locator.map(model, **loc.yard)
+        adequate = not smap.significant and adequacy.assess(loc.locator, model, smap)["adequate"]
+        needed = d_both is not None and d_both < -AMBIGUITY_DAIC
         record.update(delta_aicc_against_findings=d, n_eff=n_eff, rmse_kPa=shape["rmse_kPa"],
                       rmse_kPa_findings=sel.current["rmse_kPa"], log_spread=s, log_spread_ci95=ci,
-                      rival=bool(d <= AMBIGUITY_DAIC), criterion=f"delta AICc <= {AMBIGUITY_DAIC:g}")
+                      adequate=bool(adequate),
+                      findings_with_shape={"delta_aicc_against_shape": d_both,
+                                           "rmse_kPa": both["rmse_kPa"] if both is not None else None,
+                                           "log_spread": (both["values"].get(interlayer_shape.PARAMETER)
+                                                          if both is not None else None)},
+                      effects_needed_beyond_shape=bool(needed),
+                      rival=bool(d <= AMBIGUITY_DAIC and not needed and (found or adequate)),
+                      criterion=(f"the h(x) shape within {AMBIGUITY_DAIC:g} of the findings' AICc or better, "
+                                 f"and the findings with the shape not better than the shape alone by more "
+                                 f"than {AMBIGUITY_DAIC:g}; where the model is left with structured misfit, "
+                                 "the shape also leaves no significant cell and is adequate"))
     sel.shape_rival = record
+
+
+def _shape_first(rec: dict) -> bool:
+    """The interlayer shape explains the data better than the findings by more than the
+    ambiguity margin: it is listed first and the findings are withdrawn."""
+    return rec["delta_aicc_against_findings"] < -AMBIGUITY_DAIC
 
 
 def _shape_candidate(rec: dict) -> dict:
@@ -871,17 +913,18 @@ def _ambiguity(run: _Run, sel: _Selected, findings: list[dict]) -> tuple[list, s
         amb = sel.ambiguous[0]
         best, rivals = amb["best"], amb["rivals"]
         cands = [_candidate(best, amb["current"])] + [_candidate(r, amb["current"]) for r in rivals]
-        if shape and len(cands) < 3:
-            cands.append(_shape_candidate(shape))
+        if shape:
+            cands = [_shape_candidate(shape)] + cands if _shape_first(shape) else cands[:2] + [_shape_candidate(shape)]
         return cands[:3], _separating_test(best.effects, rivals[0].effects)
     if shape and findings:
         from . import interlayer_shape
         model = [f for f in findings if f["effect"] in shape["effects_checked"]]
-        first = {"effects": [f["effect"] for f in model] or list(shape["effects_checked"]),
+        found = {"effects": [f["effect"] for f in model] or list(shape["effects_checked"]),
                  "rmse_kPa": _r(shape["rmse_kPa_findings"]),
                  "parameters": {k: v.get("value") for f in model for k, v in f["parameters"].items()},
                  "evidence": {f["effect"]: f.get("evidence", {}) for f in model}}
-        return [first, _shape_candidate(shape)], interlayer_shape.SEPARATING_TEST
+        cands = [_shape_candidate(shape), found] if _shape_first(shape) else [found, _shape_candidate(shape)]
+        return cands, interlayer_shape.SEPARATING_TEST
     # samples before motion that measure the load-cell zero: at rest (datachecks.hold_at_rest)
     has_pre = any((datachecks.hold_at_rest(r) or {}).get("at_rest") for r in run.base.recordings)
     for f in findings:
@@ -911,10 +954,25 @@ def _verdict(run: _Run, loc: _Located, sel: _Selected, final_res, final_map, fin
     final_model = [None if m is None else np.asarray(m) for m in final_res.model_kPa]
     adq = adequacy.assess(loc.locator, final_model, final_map)
     ambiguous, separating = _ambiguity(run, sel, findings)
-    if final_map.significant or not adq["adequate"]:
+    shape = sel.shape_rival if (sel.shape_rival or {}).get("rival") else None
+    model = [f for f in findings if f["effect"] in (shape or {}).get("effects_checked", ())]
+    if (final_map.significant or not adq["adequate"]) and shape and shape["adequate"] and _shape_first(shape) \
+            and model:
+        # the catalogue's findings leave structured misfit, the card's h(x) of another shape does not
+        from . import interlayer_shape
+        verdict = "ambiguous"
+        ambiguous = [_shape_candidate(shape), {
+            "effects": [f["effect"] for f in model], "rmse_kPa": _r(shape["rmse_kPa_findings"]),
+            "parameters": {k: v.get("value") for f in model for k, v in f["parameters"].items()},
+            "evidence": {"note": "structured misfit left (unexplained without the h(x) shape)"}}]
+        separating = interlayer_shape.SEPARATING_TEST
+        findings = [f for f in findings if f["effect"] not in shape["effects_checked"]]
+    elif final_map.significant or not adq["adequate"]:
         verdict = "unexplained"
     elif ambiguous and findings:
         verdict = "ambiguous"
+        if shape and _shape_first(shape):    # the best candidate is no effect: findings keep the data checks'
+            findings = [f for f in findings if f["effect"] not in shape["effects_checked"]]
     elif findings:
         verdict = "explained"
     else:
@@ -933,6 +991,12 @@ def _verdict(run: _Run, loc: _Located, sel: _Selected, final_res, final_map, fin
                 f"{', '.join(f'{r:g}' for r in desc['rates_mm_min'])} mm/min; no effect of the catalogue "
                 "explains it")
             unexplained.append(desc)
+        if shape and shape["adequate"] and _shape_first(shape) and unexplained:
+            s = shape["log_spread"]
+            unexplained[0]["interlayer_shape"] = _shape_candidate(shape)
+            unexplained[0]["note"] = (unexplained[0].get("note", "") + f"; the card's h(x) "
+                                      f"{'narrower' if s < 1 else 'wider'} in log by the factor {s:.3g} fits it "
+                                      "at noise level (interlayer_shape): measure the specimens' h(x)")
         for c in sorted(final_map.significant, key=lambda c: -abs(c.z)):
             d = c.as_dict()
             d["note"] = ("structured misfit that no effect of the catalogue explains "
