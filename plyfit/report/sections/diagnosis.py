@@ -139,7 +139,9 @@ def _ambiguous(d: dict) -> list:
     if alts:
         rows = []
         for e in alts:
-            effects = ", ".join(map(str, as_list(e.get("effects")))) or "the baseline model"
+            effects = (", ".join(map(str, as_list(e.get("effects"))))
+                       or (str(e["interpretation"]) if isinstance(e.get("interpretation"), str) else "")
+                       or "the baseline model")
             rows.append([effects, fmt(e.get("rmse_kPa")), _evidence_words(e.get("evidence")) or "—"])
         out.append(table(["Effects", "RMSE [kPa]", "Evidence"], rows, numeric=False,
                          caption="Alternatives the recordings cannot tell apart"))
