@@ -632,7 +632,8 @@ def _shape_rival(run: _Run, loc: _Located, sel: _Selected) -> None:
     log-spread free.
 
     * S more than :data:`AMBIGUITY_DAIC` worse than F: the card's h(x) is no rival.
-    * Otherwise, FS better than S by more than :data:`AMBIGUITY_DAIC`: the effects are needed
+    * Otherwise, FS (started from F and from S, the better kept) better than S by more than
+      :data:`AMBIGUITY_DAIC`: the effects are needed
       beyond the shape; the findings stand (the shape is reported, not a rival).
     * Otherwise the shape is a rival (``ambiguous``, :func:`_ambiguity`): listed after the
       findings, or first -- the findings then withdrawn -- when S is better than F by more
@@ -650,6 +651,12 @@ def _shape_rival(run: _Run, loc: _Located, sel: _Selected) -> None:
         jobs.append((found + [interlayer_shape.NAME], {n: v for n, v in sel.current["values"].items()}))
     fits = _refit_candidates(run, sel.data_state, jobs, sel.fixed, "interlayer shape")
     shape, both = fits[0], (fits[1] if found else None)
+    if found and shape.get("converged"):
+        # FS nests S (the effects at their null values): started from S too, the better kept
+        from_s = _refit_candidates(run, sel.data_state, [(found + [interlayer_shape.NAME],
+                                                          dict(shape["values"]))], sel.fixed, "interlayer shape")[0]
+        if from_s.get("converged") and (not both.get("converged") or from_s["cost"] < both["cost"]):
+            both = from_s
     record = {"effects_checked": found, "converged": bool(shape.get("converged"))}
     if shape.get("converged"):
         ok = [f for f in (sel.current, shape, both) if f is not None and f.get("converged")]
