@@ -10,10 +10,12 @@ Per series (generated, written and loaded as `plyfit diagnose` would), refits wi
 * the baseline (G, k_min, a, m) and each candidate (``fibre_contact`` and
   ``contact_area_loss`` for clean series; the hidden effect and ``fibre_contact`` for effect
   series), as the catalogue's effect modules define them;
-* the same with one more free parameter, ``log_spread`` s: the card's h(x) replaced by
-  h' = c g (h/g)^s (g the width-weighted geometric mean, c so that <1/h>, the viscous level,
-  stays the card's) -- a one-parameter change of the *shape* of the thickness distribution,
-  1 = the card's (a spike effect defined here; not in plyfit's catalogue).
+* the same with one more free parameter, the log-spread s of
+  :mod:`plyfit.diagnose.interlayer_shape` (written as ``log_spread``): the card's h(x)
+  replaced by h' = c g (h/g)^s (g the width-weighted geometric mean, c so that <1/h>, the
+  viscous level, stays the card's) -- a one-parameter change of the *shape* of the thickness
+  distribution, 1 = the card's. (The results of fb7a52e were made with the same formula
+  defined in this script, before the package had it.)
 
 Written per series: RMSE, cost, n_eff and s of every refit. tests/blind/README.md, section
 "The clean misfit is the interlayer's shape", has the figures.
@@ -25,43 +27,21 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 import plyfit  # noqa: E402
 from plyfit.diagnose.effects import get_effect  # noqa: E402
-from plyfit.diagnose.effects.base import Effect, EffectParameter  # noqa: E402
+from plyfit.diagnose.interlayer_shape import PARAMETER, SHAPE  # noqa: E402
 from plyfit.diagnose.predictor import EffectModel  # noqa: E402
 from plyfit.diagnose.refit import fit_state  # noqa: E402
 from plyfit.fit.predictor import BasePredictor  # noqa: E402
 from plyfit.io.loaders import load_recordings  # noqa: E402
-from plyfit.physics.interlayer import Interlayer  # noqa: E402
 from tests.blind.generator import make_series, write_series  # noqa: E402
 from tests.blind.power_study import clean_specs, effect_specs  # noqa: E402
 from tests.blind.run_blind import card_path  # noqa: E402
 
 FREE = ["G_Pa", "k_min_per_s", "a", "m"]
-
-
-def spread_interlayer(il: Interlayer, s: float) -> Interlayer:
-    """h' = c g (h/g)^s with <1/h'> = <1/h> (module docstring)."""
-    w, h = il.weight, il.h_m
-    g = np.exp(np.sum(w * np.log(h)))
-    h2 = g * (h / g) ** s
-    return Interlayer(h2 * (np.sum(w / h2) / np.sum(w / h)), w)
-
-
-class Spread(Effect):
-    def inputs(self, job, values, card):
-        s = float(values["log_spread"])
-        return job if s == 1.0 else job.replace(interlayer=spread_interlayer(job.interlayer, s))
-
-
-SPREAD = Spread(name="interlayer_spread", summary="h(x) of another shape than the card's (probe)",
-                parameters=(EffectParameter("log_spread", 1.0, 0.3, 3.0, 1.5, "-",
-                                            "s of h' = c g (h/g)^s"),))
 
 
 def probe(spec, candidates) -> dict:
@@ -74,12 +54,12 @@ def probe(spec, candidates) -> dict:
            "hx": spec.hx, "material": spec.material}
     for spread in (False, True):
         for cand in [None] + list(candidates):
-            effs = ([get_effect(cand)] if cand else []) + ([SPREAD] if spread else [])
+            effs = ([get_effect(cand)] if cand else []) + ([SHAPE] if spread else [])
             free = FREE + [p for e in effs for p in e.parameter_names]
             st = fit_state(EffectModel(base, effs), free, [e.name for e in effs], n_starts=4)
             out[f"{'spread' if spread else 'card'}:{cand or 'baseline'}"] = {
                 "rmse_kPa": st["rmse_kPa"], "cost": st["cost"], "n_eff": st["n_eff"],
-                "log_spread": st["values"].get("log_spread"),
+                "log_spread": st["values"].get(PARAMETER),
                 "parameters": {n: st["values"][n] for n in FREE}}
     return out
 
