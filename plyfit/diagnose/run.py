@@ -18,13 +18,14 @@ Verdict (decided here):
   single effect significant on its own by :data:`PARSIMONY_DAIC`, or whose effects largely
   cancel, :func:`_parsimony`; or a load-cell offset without samples at rest, the same as
   another tau_y; or the card's h(x) of another shape, :func:`_shape_rival`, refitted in place
-  of the found effects, within :data:`AMBIGUITY_DAIC` of them or better -- an entry with
-  ``"effects": []`` and its fitted ``interlayer_log_spread``, first when its AICc is lower).
+  of the found effects, within :data:`AMBIGUITY_DAIC` of them or better while the effects add
+  nothing beyond it -- an entry with ``"effects": []`` and its fitted
+  ``interlayer_log_spread``, first when it is better by more than :data:`AMBIGUITY_DAIC`).
   ``ambiguous`` lists the candidates best first (at most three, each
   ``{"effects", "evidence", "rmse_kPa"}``), ``separating_test`` says in words which
   measurement would decide, ``findings`` holds the best candidate's effects (none but the
   data checks' when the h(x) shape is first). ``interlayer_shape`` reports that check
-  whenever the model found an effect.
+  whenever the model found an effect or was left with structured misfit (null otherwise).
 * ``explained`` -- no significant cell is left and there is at least one finding (from the
   model comparison or from the checks on the recordings themselves).
 * ``no_mismatch`` -- no significant cell in the baseline and no finding; ``findings`` is
