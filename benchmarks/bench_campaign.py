@@ -84,6 +84,7 @@ from plyfit.campaign.file import load_campaign  # noqa: E402
 from plyfit.campaign.outputs import campaign_document  # noqa: E402
 from plyfit.campaign.run import run_campaign  # noqa: E402
 from plyfit.physics.laws import TemperatureLaw as L  # noqa: E402
+from plyfit.physics.model import PARAMETER_NAMES  # noqa: E402
 
 T_REF = 385.0
 SCENARIOS = {
@@ -101,20 +102,29 @@ SCENARIOS = {
 _SHORT = {"G": "G_Pa", "G_Pa": "G_Pa", "k_min": "k_min_per_s", "k_min_per_s": "k_min_per_s", "a": "a", "m": "m"}
 
 
+def scenario_changes(name: str) -> tuple[str, list[tuple[str, float]]]:
+    """``BASE+PARAM=E[+...]`` -> (BASE, [(parameter name, E kJ/mol), ...]) (:func:`scenario_laws`)."""
+    base, *changes = name.split("+")
+    out = []
+    for ch in changes:
+        key, _, e = ch.partition("=")
+        if key not in _SHORT or not e:
+            raise KeyError(f"scenario {name!r}: expected PARAM=E_kJ_mol with PARAM one of G, k_min, a, m, got {ch!r}")
+        out.append((_SHORT[key], float(e)))
+    return base, out
+
+
 def scenario_laws(name: str) -> dict:
     """The true laws of scenario ``name``: one of SCENARIOS, or a derived one
     ``BASE+PARAM=E[+PARAM=E...]`` -- BASE's laws with PARAM (G, k_min, a or m) given the
     activation energy E in kJ/mol (0: constant, at BASE's value at T_REF), e.g.
     ``sample+a=150`` (the power study, campaign_table.py --power)."""
-    base, *changes = name.split("+")
+    base, changes = scenario_changes(name)
     if base not in SCENARIOS:
         raise KeyError(f"scenario {name!r}: unknown base {base!r}; expected one of {', '.join(SCENARIOS)}")
     truth = dict(SCENARIOS[base])
-    for ch in changes:
-        key, _, e = ch.partition("=")
-        if key not in _SHORT or not e:
-            raise KeyError(f"scenario {name!r}: expected PARAM=E_kJ_mol with PARAM one of G, k_min, a, m, got {ch!r}")
-        n, E = _SHORT[key], float(e) * 1e3
+    for n, e_kj in changes:
+        E = e_kj * 1e3
         law = truth[n]
         truth[n] = (L("constant", law.value, law.reference_temperature_C) if E == 0.0 else
                     L("arrhenius", law.value, law.reference_temperature_C, E))
@@ -220,7 +230,7 @@ def _replayed(camp, kept: Path, settings=None):
         run._condition_stage = real
 
 
-ALL_ARRHENIUS = "laws:\n" + "".join(f"  {n}: arrhenius\n" for n in ("G_Pa", "k_min_per_s", "a", "m"))
+ALL_ARRHENIUS = "laws:\n" + "".join(f"  {n}: arrhenius\n" for n in PARAMETER_NAMES)
 
 
 def one(scenario: str, seed: int, folder: Path, plan=PLAN, fit_block=FIT, settings=None,

@@ -27,7 +27,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from bench_campaign import held_out_end, row_plan, scenario_laws  # noqa: E402
+from bench_campaign import held_out_end, row_plan, scenario_changes, scenario_laws  # noqa: E402
 from bench_fit import wilson  # noqa: E402
 
 RESULTS = ("campaign_coverage_seeds1-8.jsonl", "campaign_coverage_seeds11-18.jsonl")
@@ -143,12 +143,11 @@ def power_table(files=None) -> None:
     rows = [json.loads(x) for path in paths for x in open(path) if x.strip()]
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        base, *changes = r["scenario"].split("+")
+        base, changes = scenario_changes(r["scenario"])
         if len(changes) != 1:
             continue
-        key, _, e = changes[0].partition("=")
-        n = {"G": "G_Pa", "k_min": "k_min_per_s"}.get(key, key)
-        groups.setdefault((row_plan(r), base, n, float(e)), []).append(r)
+        (n, e), = changes
+        groups.setdefault((row_plan(r), base, n, e), []).append(r)
     w = lambda k, n: "[{:.0f}, {:.0f}]".format(*(100 * v for v in wilson(k, n)))  # noqa: E731
     pc = lambda xs: f"{sum(xs)}/{len(xs)} {w(sum(xs), len(xs))}" if xs else "-"  # noqa: E731
     print("| plan | base | parameter | true E, kJ/mol | campaigns (seeds) | its kind right [Wilson 95 %] "

@@ -46,16 +46,19 @@ def spread_interlayer(il: Interlayer, s: float) -> Interlayer:
     return Interlayer(h2 * (np.sum(w / h2) / np.sum(w / h)), w)
 
 
+def words(s: float) -> str:
+    """A fitted log-spread in words, e.g. "narrower in log than the card's by the factor 0.8"."""
+    return f"{'narrower' if s < 1 else 'wider'} in log than the card's by the factor {s:.3g}"
+
+
 class InterlayerShape(Effect):
     def inputs(self, job, values, card):
         s = float(values[PARAMETER])
         return job if s == 1.0 else job.replace(interlayer=spread_interlayer(job.interlayer, s))
 
     def explain(self, values, where):
-        s = values[PARAMETER]
-        word = "narrower" if s < 1 else "wider"
-        return (f"{where}: the curves fit as well with the card's h(x) {word} in log by the factor {s:.3g} "
-                "(at the card's viscous level) -- the specimens' interlayer of another shape than the card's.")
+        return (f"{where}: the curves fit as well with an h(x) {words(values[PARAMETER])} (at the card's "
+                "viscous level) -- the specimens' interlayer of another shape than the card's.")
 
 
 SHAPE = InterlayerShape(

@@ -45,7 +45,7 @@ from .. import __version__
 from ..errors import UsageError
 from ..fit.outputs import _clean  # one JSON cleaner for fit.json and diagnosis.json
 from ..fit.predictor import base_specs, resolve_names
-from . import adequacy, datachecks, select
+from . import adequacy, datachecks, interlayer_shape, select
 from .effects import EFFECTS, NAMES, get_effect
 from .locate import Locator, realisation_variance
 
@@ -642,14 +642,13 @@ def _shape_rival(run: _Run, loc: _Located, sel: _Selected) -> None:
       misfit, S must also leave no significant cell and pass the adequacy test.
 
     Recorded in ``sel.shape_rival`` (diagnosis.json ``interlayer_shape``)."""
-    from . import interlayer_shape
     found = [n for n in sel.current["effects"] if n not in sel.data_state["effects"]] if sel.findings_model else []
     misfit_left = bool(sel.cur_map.significant) or not sel.adequacy.get("adequate", True)
     if not found and not misfit_left:
         return
     jobs = [([interlayer_shape.NAME], {})]
     if found:
-        jobs.append((found + [interlayer_shape.NAME], {n: v for n, v in sel.current["values"].items()}))
+        jobs.append((found + [interlayer_shape.NAME], dict(sel.current["values"])))
     fits = _refit_candidates(run, sel.data_state, jobs, sel.fixed, "interlayer shape")
     shape, both = fits[0], (fits[1] if found else None)
     if found and shape.get("converged"):
@@ -688,6 +687,21 @@ def _shape_rival(run: _Run, loc: _Located, sel: _Selected) -> None:
     sel.shape_rival = record
 
 
+def _rival_shape(sel: _Selected) -> dict | None:
+    """The interlayer-shape record when it is a rival (:func:`_shape_rival`), else None."""
+    return sel.shape_rival if (sel.shape_rival or {}).get("rival") else None
+
+
+def _findings_candidate(shape: dict, findings: list[dict], evidence=None) -> dict:
+    """The ``ambiguous`` entry of the findings the interlayer shape was checked against;
+    ``evidence`` default: each finding's own."""
+    model = [f for f in findings if f["effect"] in shape["effects_checked"]]
+    return {"effects": [f["effect"] for f in model] or list(shape["effects_checked"]),
+            "rmse_kPa": _r(shape["rmse_kPa_findings"]),
+            "parameters": {k: v.get("value") for f in model for k, v in f["parameters"].items()},
+            "evidence": evidence if evidence is not None else {f["effect"]: f.get("evidence", {}) for f in model}}
+
+
 def _shape_first(rec: dict) -> bool:
     """The interlayer shape explains the data better than the findings by more than the
     ambiguity margin: it is listed first and the findings are withdrawn."""
@@ -696,12 +710,11 @@ def _shape_first(rec: dict) -> bool:
 
 def _shape_candidate(rec: dict) -> dict:
     """The ``ambiguous`` entry of the interlayer-shape rival (no catalogue effect)."""
-    from . import interlayer_shape
     s = rec["log_spread"]
     return {"effects": [], "rmse_kPa": _r(rec["rmse_kPa"]),
             "parameters": {interlayer_shape.PARAMETER: _r(s)},
-            "interpretation": (f"no effect: the specimens' h(x) {'narrower' if s < 1 else 'wider'} in log than the "
-                               f"card's by the factor {s:.3g} (h' = c g (h/g)^s at the card's viscous level)"),
+            "interpretation": (f"no effect: the specimens' h(x) {interlayer_shape.words(s)} "
+                               "(h' = c g (h/g)^s at the card's viscous level)"),
             "evidence": {"delta_aicc_against_findings": _r(rec["delta_aicc_against_findings"]),
                          "log_spread_ci95": rec.get("log_spread_ci95"), "n_eff": _r(rec["n_eff"])}}
 
@@ -916,7 +929,7 @@ def _ambiguity(run: _Run, sel: _Selected, findings: list[dict]) -> tuple[list, s
     at most three, and the measurement that would decide; plus the look-alikes the data
     cannot tell apart in principle (an offset found by the model without samples at rest:
     a tau_y other than the card's fits the same)."""
-    shape = sel.shape_rival if (sel.shape_rival or {}).get("rival") else None
+    shape = _rival_shape(sel)
     if sel.ambiguous:
         amb = sel.ambiguous[0]
         best, rivals = amb["best"], amb["rivals"]
@@ -925,12 +938,7 @@ def _ambiguity(run: _Run, sel: _Selected, findings: list[dict]) -> tuple[list, s
             cands = [_shape_candidate(shape)] + cands if _shape_first(shape) else cands[:2] + [_shape_candidate(shape)]
         return cands[:3], _separating_test(best.effects, rivals[0].effects)
     if shape and findings:
-        from . import interlayer_shape
-        model = [f for f in findings if f["effect"] in shape["effects_checked"]]
-        found = {"effects": [f["effect"] for f in model] or list(shape["effects_checked"]),
-                 "rmse_kPa": _r(shape["rmse_kPa_findings"]),
-                 "parameters": {k: v.get("value") for f in model for k, v in f["parameters"].items()},
-                 "evidence": {f["effect"]: f.get("evidence", {}) for f in model}}
+        found = _findings_candidate(shape, findings)
         cands = [_shape_candidate(shape), found] if _shape_first(shape) else [found, _shape_candidate(shape)]
         return cands, interlayer_shape.SEPARATING_TEST
     # samples before motion that measure the load-cell zero: at rest (datachecks.hold_at_rest)
@@ -962,17 +970,13 @@ def _verdict(run: _Run, loc: _Located, sel: _Selected, final_res, final_map, fin
     final_model = [None if m is None else np.asarray(m) for m in final_res.model_kPa]
     adq = adequacy.assess(loc.locator, final_model, final_map)
     ambiguous, separating = _ambiguity(run, sel, findings)
-    shape = sel.shape_rival if (sel.shape_rival or {}).get("rival") else None
-    model = [f for f in findings if f["effect"] in (shape or {}).get("effects_checked", ())]
+    shape = _rival_shape(sel)
     if (final_map.significant or not adq["adequate"]) and shape and shape["adequate"] and _shape_first(shape) \
-            and model:
+            and any(f["effect"] in shape["effects_checked"] for f in findings):
         # the catalogue's findings leave structured misfit, the card's h(x) of another shape does not
-        from . import interlayer_shape
         verdict = "ambiguous"
-        ambiguous = [_shape_candidate(shape), {
-            "effects": [f["effect"] for f in model], "rmse_kPa": _r(shape["rmse_kPa_findings"]),
-            "parameters": {k: v.get("value") for f in model for k, v in f["parameters"].items()},
-            "evidence": {"note": "structured misfit left (unexplained without the h(x) shape)"}}]
+        ambiguous = [_shape_candidate(shape), _findings_candidate(
+            shape, findings, {"note": "structured misfit left (unexplained without the h(x) shape)"})]
         separating = interlayer_shape.SEPARATING_TEST
         findings = [f for f in findings if f["effect"] not in shape["effects_checked"]]
     elif final_map.significant or not adq["adequate"]:
@@ -1000,11 +1004,10 @@ def _verdict(run: _Run, loc: _Located, sel: _Selected, final_res, final_map, fin
                 "explains it")
             unexplained.append(desc)
         if shape and shape["adequate"] and _shape_first(shape) and unexplained:
-            s = shape["log_spread"]
             unexplained[0]["interlayer_shape"] = _shape_candidate(shape)
-            unexplained[0]["note"] = (unexplained[0].get("note", "") + f"; the card's h(x) "
-                                      f"{'narrower' if s < 1 else 'wider'} in log by the factor {s:.3g} fits it "
-                                      "at noise level (interlayer_shape): measure the specimens' h(x)")
+            unexplained[0]["note"] = (unexplained[0].get("note", "") + f"; an h(x) "
+                                      f"{interlayer_shape.words(shape['log_spread'])} fits it at noise level "
+                                      "(interlayer_shape): measure the specimens' h(x)")
         for c in sorted(final_map.significant, key=lambda c: -abs(c.z)):
             d = c.as_dict()
             d["note"] = ("structured misfit that no effect of the catalogue explains "

@@ -77,6 +77,7 @@ from typing import Sequence
 import numpy as np
 
 from ..fit.predictor import BasePredictor
+from . import interlayer_shape
 from .effects import EFFECTS, get_effect
 from .predictor import EffectModel
 
@@ -110,7 +111,6 @@ def _base() -> BasePredictor:
 def model_effect(name: str):
     """A catalogue effect, or the interlayer-shape rival (:mod:`plyfit.diagnose.interlayer_shape`),
     which refits like one but is not in the catalogue."""
-    from . import interlayer_shape
     return interlayer_shape.SHAPE if name == interlayer_shape.NAME else get_effect(name)
 
 

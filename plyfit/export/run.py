@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 from .. import __version__
+from ..physics.model import PARAMETER_NAMES
 from ..errors import UsageError
 from . import abaqus, c, python, table
 from .common import FORMATS, ExportModel
@@ -26,7 +27,7 @@ def export(card, fmt: str, stage: Path, *, tolerance_pct: float = 1.0, segments:
     doc = {
         "plyfit_version": __version__, "format": fmt, "card": card_path, "card_sha256": model.card_sha256,
         "material": card.name, "temperature_C": card.temperature_C,
-        "parameters": {n: float(getattr(card.parameters, n)) for n in ("G_Pa", "k_min_per_s", "a", "m")},
+        "parameters": {n: float(getattr(card.parameters, n)) for n in PARAMETER_NAMES},
         "files": list(files),
         "reduction": reduction.as_dict(),
         "state_size": model.state_size,
