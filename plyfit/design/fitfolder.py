@@ -17,6 +17,7 @@ from ..errors import UsageError
 from ..fit.predictor import ParameterSpec
 from ..io.inputs import file_sha256
 from ..io.card import Card, load_card
+from ..io.loaders import is_stdin
 from ..io.recording import Recording
 
 
@@ -56,7 +57,7 @@ def _resolve(name: str, sha: str | None, folder: Path, where: str, path: str | N
     """The recording ``name`` of fit.json: as given (absolute, or relative to the current folder,
     the fit folder or its parent), else at its absolute ``path`` recorded by the fit (a fit run
     from another folder, e.g. a campaign's condition folder); the first whose SHA-256 matches."""
-    if name in ("-", "<stdin>"):
+    if is_stdin(name):
         raise UsageError("the fit read this recording from standard input; plyfit design needs the "
                          "recordings as files (rerun the fit with file names)", source=where)
     p = Path(name)

@@ -29,6 +29,7 @@ from typing import Sequence
 from .. import __version__
 from . import FitResult
 from ..io.inputs import file_sha256
+from ..io.loaders import is_stdin
 from ..io.jsonio import plain as _clean  # one cleaner for fit.json, diagnosis.json and cards
 
 CONTRACT_KEYS = ("plyfit_version", "card", "recordings", "parameters", "correlation", "metrics",
@@ -38,7 +39,7 @@ CONTRACT_KEYS = ("plyfit_version", "card", "recordings", "parameters", "correlat
 def _absolute(name) -> str | None:
     """The absolute path of a recording named as the user gave it (relative to the folder the
     command ran in), so that ``plyfit design`` finds it from any folder; None for standard input."""
-    if not name or str(name) in ("-", "<stdin>"):
+    if not name or is_stdin(name):
         return None
     return str(Path(name).absolute())
 

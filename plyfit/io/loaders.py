@@ -54,6 +54,10 @@ from .inputs import read_input
 from .onset import motion_onset, varying_rate_evidence
 from .recording import Recording
 
+#: The file name that reads standard input, and the name standard input goes by in messages
+#: and in a fit's recordings.
+STDIN_ARG = "-"
+STDIN_NAME = "<stdin>"
 MIN_POINTS = 20
 THIN_ABOVE = 50_000
 THIN_TO = 20_000
@@ -208,12 +212,17 @@ class ReadOptions:
                                  "lines skipped by --skip-rows")
 
 
+def is_stdin(name) -> bool:
+    """Whether a recording's name means standard input (``-`` as given, ``<stdin>`` as recorded)."""
+    return str(name) in (STDIN_ARG, STDIN_NAME)
+
+
 def load_recording(path: str | Path, *, columns: str | dict | None = None,
                    rate_mm_min: float | None = None, card=None,
                    read: ReadOptions | None = None) -> Recording:
     """Read one recording; ``"-"`` reads standard input. Raises :class:`RecordingError`."""
-    src = "<stdin>" if str(path) == "-" else str(path)
-    if str(path) == "-":
+    src = STDIN_NAME if is_stdin(path) else str(path)
+    if is_stdin(path):
         data = sys.stdin.buffer.read() if hasattr(sys.stdin, "buffer") else sys.stdin.read().encode()
     else:
         data = read_input(path, RecordingError, noun="recording", expected="a CSV recording")
@@ -231,7 +240,7 @@ def load_recordings(paths: Sequence[str | Path], *, columns=None, rate_mm_min=No
     """
     if not paths:
         raise UsageError("give at least one recording file")
-    if sum(1 for p in paths if str(p) == "-") > 1:
+    if sum(1 for p in paths if str(p) == STDIN_ARG) > 1:
         raise UsageError("standard input ('-') can be given only once")
     recs = [load_recording(p, columns=columns, rate_mm_min=rate_mm_min, card=card, read=read)
             for p in paths]
