@@ -170,3 +170,67 @@ def test_same_file_twice_or_a_copy_is_refused(tmp_path, capsys):
         load_recordings([src, relabelled])
     assert main(["fit", CARD, str(src), str(copy), "--json"]) == 2
     assert "V25_copy.csv" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- the end of the record
+def with_tail(t, d, f, *, rest_s=0.0, return_mm=0.0, fs=None, rate=25.0):
+    """The test of ``curve`` followed by a rest of ``rest_s`` (the force relaxing) and then a
+    return stroke of ``return_mm`` at the test rate; the kept part is (t, d, f) unchanged."""
+    fs = fs or (t.size - 1) / (t[-1] - t[0])
+    tail_t = np.arange(1, int(round(rest_s * fs)) + 1) / fs
+    rest_d = np.full(tail_t.size, d[-1])
+    rest_f = 9 + (f[-1] - 9) * np.exp(-tail_t / 0.4)
+    back_t = np.arange(1, int(round(return_mm / rate * 60 * fs)) + 1) / fs
+    back_d = d[-1] - rate / 60.0 * back_t
+    back_f = np.full(back_t.size, 9.0 - 5.0)
+    t_all = np.concatenate([t, t[-1] + tail_t, t[-1] + rest_s + back_t])
+    return t_all, np.concatenate([d, rest_d, back_d]), np.concatenate([f, rest_f, back_f])
+
+
+@pytest.mark.parametrize("fs", [10.0, 50.0, 400.0])
+def test_a_rest_after_the_motion_is_cut_at_any_sampling_rate(fs):
+    t = np.arange(0.0, 12.0 + 1e-9, 1.0 / fs)
+    d, f = 25.0 / 60.0 * t, 9 + 91 * (1 - np.exp(-25.0 / 60.0 * t / 0.3))
+    plain = parse_recording(v1(t, d, f, sliding_rate_mm_min=25), source="V25.csv")
+    rec = parse_recording(v1(*with_tail(t, d, f, rest_s=3.0, fs=fs), sliding_rate_mm_min=25), source="V25.csv")
+    cut = [w for w in rec.warnings if "after the motion stops" in w]
+    assert len(cut) == 1 and f"{int(round(3.0 * fs))} rows" in cut[0], rec.warnings
+    # what is kept is the recording without the rest, sample for sample
+    np.testing.assert_allclose(rec.time_s, plain.time_s, atol=1e-9)
+    np.testing.assert_allclose(rec.shear_stress_kPa, plain.shear_stress_kPa, atol=1e-9)
+    assert not any("after the motion stops" in w for w in plain.warnings)
+
+
+def test_noisy_motion_to_the_last_sample_is_not_cut():
+    rng = np.random.default_rng(3)
+    for rate in (5.0, 125.0):
+        t, d, f = curve(rate=rate, n=2000)
+        d = d + rng.normal(0.0, 0.002, d.size)       # a 2 um encoder, moving to the end
+        rec = parse_recording(v1(t, d, f, sliding_rate_mm_min=rate), source="x.csv")
+        assert rec.time_s.size == t.size
+        assert not any("ignored" in w for w in rec.warnings), rec.warnings
+
+
+@pytest.mark.parametrize("rest_s", [0.0, 2.0])
+def test_a_return_stroke_is_cut_and_named_and_a_backwards_test_still_refused(rest_s):
+    t, d, f = curve()
+    plain = parse_recording(v1(t, d, f, sliding_rate_mm_min=25), source="V25.csv")
+    rec = parse_recording(v1(*with_tail(t, d, f, rest_s=rest_s, return_mm=3.0), sliding_rate_mm_min=25),
+                          source="V25.csv")
+    assert any("return stroke" in w for w in rec.warnings), rec.warnings
+    assert any("after the motion stops" in w for w in rec.warnings) == (rest_s > 0), rec.warnings
+    np.testing.assert_allclose(rec.shear_stress_kPa, plain.shear_stress_kPa, atol=1e-9)
+    with pytest.raises(RecordingError, match="backwards"):      # mostly backwards: not a return stroke
+        parse_recording(v1(t, -d, f, sliding_rate_mm_min=25), source="neg.csv")
+    with pytest.raises(RecordingError, match="backwards"):      # a step back in the middle
+        bad = d.copy()
+        bad[150:] -= 0.5
+        parse_recording(v1(t, bad, f, sliding_rate_mm_min=25), source="mid.csv")
+
+
+def test_a_varying_rate_test_keeps_its_rest():
+    t, d, f, mean = rate_jump()
+    t2, d2, f2 = with_tail(t, d, f, rest_s=2.0, fs=50.0)
+    rec = parse_recording(v1(t2, d2, f2, sliding_rate_mm_min="varying"), source="jump.csv")
+    assert rec.varying_rate and rec.time_s.size == t2.size
+    assert not any("after the motion stops" in w for w in rec.warnings)

@@ -162,8 +162,8 @@ BAD = [
      "time decreases"),
     (("time_s,displacement_mm,force_N\n" + "".join(f"{i // 2},{i * .1},1\n" for i in range(30))).encode(),
      "duplicate time stamp"),
-    (("time_s,displacement_mm,force_N\n" + "".join(f"{i},{(i if i < 20 else 40 - i) * .1},1\n" for i in range(30))).encode(),
-     "runs backwards"),
+    (("time_s,displacement_mm,force_N\n" + "".join(f"{i},{(i if i < 15 else i - 5) * .1},1\n" for i in range(30))).encode(),
+     "runs backwards"),   # backwards in the middle (a return stroke at the end is cut instead)
     (("time,displacement,force\n" + "".join(f"{i},{i * .1},{i}\n" for i in range(30))).encode(), "has no unit"),
     (b"\x00\x01\x02\xff\xfe\x00garbage" * 20, "not"),
     (("time_s,displacement_mm,force_N\n" + "".join(f"{i},{i * .1},1\n" for i in range(5))).encode(), "at least 20"),

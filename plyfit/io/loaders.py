@@ -32,7 +32,10 @@ Accepted (decided here, documented in the README, "Loading recordings"):
   the headers against each other, the same data twice (:mod:`plyfit.io.consistency`),
   pre-load reported. Samples before motion starts (found by a hinge fit that does not depend
   on the sampling rate, :func:`plyfit.io.onset.motion_onset`) are kept aside
-  (``Recording.pre_motion``) and time is re-zeroed at the start of motion.
+  (``Recording.pre_motion``) and time is re-zeroed at the start of motion. A return stroke
+  after the test (:func:`_cut_return_stroke`) and, for a constant-rate test, a rest after the
+  motion stops (:func:`_cut_final_rest`, :func:`plyfit.io.onset.motion_end`) are dropped
+  with a warning.
 * Very long recordings (> 50 000 rows) are block-averaged to 20 000 points, with a warning.
 """
 from __future__ import annotations
@@ -51,7 +54,7 @@ import pandas as pd
 from ..errors import RecordingError, UsageError
 from .consistency import check_header_against_card, check_no_duplicates, check_recordings_agree
 from .inputs import read_input
-from .onset import motion_onset, varying_rate_evidence
+from .onset import motion_end, motion_onset, return_start, varying_rate_evidence
 from .recording import Recording
 
 #: The file name that reads standard input, and the name standard input goes by in messages
@@ -324,6 +327,7 @@ def parse_recording(data: bytes | str, *, source: str = "<recording>", columns=N
     mapping = parse_columns_option(columns) if isinstance(columns, (str, type(None))) else dict(columns)
     roles = _assign_roles(layout.names, mapping, source, layout.hline, layout.units)
     table = _read_table(layout, roles, source)
+    table = _cut_return_stroke(table)
     _check_series(table, source)
     stress, warnings = _shear_stress(table, layout.lmeta, card, source)
     warnings += _check_force(stress, table.force_N is not None, card, source)
@@ -331,6 +335,9 @@ def parse_recording(data: bytes | str, *, source: str = "<recording>", columns=N
     moving = _split_pre_motion(table, stress, source)
     rate, rate_src, varying, rate_warnings = _resolve_rate(moving, layout.lmeta, rate_mm_min, source)
     warnings += rate_warnings
+    if not varying:
+        moving, hold_warnings = _cut_final_rest(moving)
+        warnings += hold_warnings
     warnings += _preload_warnings(moving, stress, card)
     warnings += [w for (_, _, w) in roles.values() if w]
     warnings += table.warnings
@@ -557,6 +564,51 @@ def _check_series(table: _Table, source: str) -> None:
         k = int(np.argmax(reached - d > tol))
         raise RecordingError(f"displacement runs backwards ({reached[k]:g} mm then {d[k]:g} mm); "
                              "expected a forward sliding test", source=source, line=int(line_no[k]))
+
+
+def _cut_return_stroke(table: _Table) -> _Table:
+    """Drop a return stroke logged after the test: the rows from the first one after the
+    maximum of d(t) that lies below it by more than the backwards tolerance of
+    :func:`_check_series` (1 % of the travel or 0.02 mm). Only when the forward part holds at
+    least half the travel; otherwise d(t) runs backwards and is refused there."""
+    d = table.displacement_mm
+    travel = float(d.max() - d.min()) if d.size else 0.0
+    if d.size < 2 or travel <= 0:
+        return table
+    i_peak = int(np.argmax(d))
+    if d[i_peak] - d[0] < 0.5 * travel:
+        return table
+    below = np.nonzero(d[i_peak:] < d[i_peak] - max(0.01 * travel, 0.02))[0]
+    if below.size == 0:
+        return table
+    j = return_start(table.time_s, d, i_peak, i_peak + int(below[0]))
+    keep = slice(0, j)
+    msg = (f"displacement returns from its maximum {d[i_peak]:g} mm (line {int(table.line_no[i_peak])}): "
+           f"the {d.size - j} rows from line {int(table.line_no[j])} on (a return stroke) are ignored")
+    return _Table(time_s=table.time_s[keep], displacement_mm=d[keep],
+                  force_N=table.force_N[keep] if table.force_N is not None else None,
+                  stress_kPa=table.stress_kPa[keep] if table.stress_kPa is not None else None,
+                  line_no=table.line_no[keep], warnings=table.warnings + [msg])
+
+
+def _cut_final_rest(moving: _Moving) -> tuple[_Moving, list[str]]:
+    """Drop the samples logged after the ply stopped (:func:`plyfit.io.onset.motion_end`):
+    a constant-rate test is modelled at its rate to the end, so a rest (and the relaxation in
+    it) would be compared with sliding. Varying-rate tests keep them: their d(t) is the
+    history the model follows."""
+    t_stop = motion_end(moving.time_s, moving.displacement_mm)
+    if t_stop is None:
+        return moving, []
+    keep = moving.time_s <= t_stop
+    n_cut = int((~keep).sum())
+    d_stop = float(np.interp(t_stop, moving.time_s, moving.displacement_mm))
+    out = _Moving(time_s=moving.time_s[keep], displacement_mm=moving.displacement_mm[keep],
+                  stress_kPa=moving.stress_kPa[keep],
+                  force_N=moving.force_N[keep] if moving.force_N is not None else None,
+                  pre_motion=moving.pre_motion, t0_s=moving.t0_s)
+    return out, [f"{n_cut} rows after the motion stops (t = {t_stop:.4g} s after its start, d = "
+                 f"{d_stop:.4g} mm) ignored: the ply is at rest there, and a constant-rate test is "
+                 "modelled as sliding to its end"]
 
 
 def _shear_stress(table: _Table, lmeta: dict, card, source: str) -> tuple[np.ndarray, list[str]]:

@@ -1,5 +1,5 @@
-"""What the measured d(t) says about a test: when the ply starts to move, and whether the
-test ran at one constant rate.
+"""What the measured d(t) says about a test: when the ply starts to move, when it stops,
+and whether the test ran at one constant rate.
 
 Both are decided from the data in ways that do not depend on the sampling rate: the start
 of motion is the corner of a hinge fitted to d(t) and to the stress together (a fit over a
@@ -21,6 +21,12 @@ ONSET_MIN_MOVING = 4
 ONSET_MAX_SAMPLES = 4000   # samples the hinge fit looks at (more are thinned evenly)
 ONSET_GRID = 200
 ONSET_SNAP = 1e-3          # of the local sample interval
+
+# End of motion: a hinge (moving, then at rest) fitted to d(t) over the last ONSET_WINDOW of
+# the travel and the samples after it; the ply is at rest after the corner when d(t) there
+# moves at less than END_REST_SHARE of the rate before it.
+END_REST_SHARE = 0.1
+END_MIN_AT_REST = 2
 
 # Varying-rate test: the travel between VARYING_FROM and VARYING_TO (after any start-up
 # ramp, before any stop) is cut into VARYING_PIECES equal pieces of displacement; the test
@@ -126,6 +132,65 @@ def motion_onset(time_s: np.ndarray, displacement_mm: np.ndarray,
         return Onset(float(t[0]), float(d[0]))
     d0 = float(_hinge_sse(tw, dw, np.array([t0]))[1][0])
     return Onset(t0, d0)
+
+
+def motion_end(time_s: np.ndarray, displacement_mm: np.ndarray) -> float | None:
+    """The time [s] the ply stops moving, when samples at rest follow it; None otherwise.
+
+    A hinge d = c - V max(0, t_s - t) (moving at V up to t_s, at rest after) is fitted to
+    the samples from the last ONSET_WINDOW of the travel to the end of the record. The ply is
+    taken to be at rest after t_s when at least END_MIN_AT_REST samples follow it and their
+    least-squares slope is below END_REST_SHARE of V; a record that moves on to its last
+    sample gives None. Like :func:`motion_onset` this looks at a share of the travel, not at a
+    number of samples, so it does not depend on the sampling rate.
+    """
+    t = np.asarray(time_s, float)
+    d = np.asarray(displacement_mm, float)
+    travel = float(d.max() - d.min())
+    if travel <= 0:
+        return None
+    first = int(np.argmax(d >= d.max() - ONSET_WINDOW * travel))
+    idx = np.arange(first, t.size)
+    if idx.size < END_MIN_AT_REST + 3:
+        return None
+    if idx.size > ONSET_MAX_SAMPLES:
+        idx = np.unique(np.concatenate([idx[::int(np.ceil(idx.size / ONSET_MAX_SAMPLES))], idx[-1:]]))
+    tw, dw = t[idx], d[idx]
+    # reversed time: y = c + s max(0, tau - tau_s) with tau = -t is the hinge above
+    tau, y = -tw[::-1], dw[::-1]
+    grid = np.linspace(float(tau[END_MIN_AT_REST]), float(tau[-3]), ONSET_GRID)
+    tau_s, _ = _refined_min(lambda x: _hinge_sse(tau, y, x)[0], grid)
+    t_s = -tau_s
+    k = int(np.clip(np.searchsorted(t, t_s), 1, t.size - 1))
+    near = k - 1 if t_s - t[k - 1] <= t[k] - t_s else k
+    if abs(t_s - t[near]) <= ONSET_SNAP * (t[k] - t[k - 1]):   # on a sample, as in motion_onset
+        t_s = float(t[near])
+    rest = t > t_s
+    moving = (t >= tw[0]) & (t <= t_s)
+    if rest.sum() < END_MIN_AT_REST or moving.sum() < 2:
+        return None
+    v_move = np.polyfit(t[moving], d[moving], 1)[0]
+    v_rest = np.polyfit(t[rest], d[rest], 1)[0]
+    if v_move <= 0 or abs(v_rest) >= END_REST_SHARE * v_move:
+        return None
+    return float(t_s)
+
+
+def return_start(time_s: np.ndarray, displacement_mm: np.ndarray, i_peak: int, i_below: int) -> int:
+    """The first sample of a return stroke: after the corner of a hinge d = c - s max(0, t - t_r)
+    (at rest, then running back) fitted from the maximum ``i_peak`` to ``i_below``, the first
+    sample clearly below it, and as far again; ``i_below`` itself when too few samples."""
+    t = np.asarray(time_s, float)
+    d = np.asarray(displacement_mm, float)
+    i_end = min(t.size - 1, i_below + max(i_below - i_peak, 2))
+    tw, dw = t[i_peak:i_end + 1], d[i_peak:i_end + 1]
+    if tw.size < 5:
+        return int(i_below)
+    t_r, _ = _refined_min(lambda x: _hinge_sse(tw, dw, x)[0], np.linspace(tw[0], tw[-3], ONSET_GRID))
+    k = int(np.searchsorted(t, t_r, side="right"))      # first sample after the corner
+    if k < t.size and t[k] - t_r <= ONSET_SNAP * (t[k] - t[k - 1]):
+        k += 1                                            # a corner on a sample keeps that sample
+    return int(min(max(k, i_peak + 1), i_below))
 
 
 def piece_rates_mm_min(time_s: np.ndarray, displacement_mm: np.ndarray) -> np.ndarray:
