@@ -1,6 +1,7 @@
 """Material cards: the contract keys are read exactly; bad cards name file, line and key."""
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -57,6 +58,32 @@ def test_round_trip_with_provenance_from_another_folder(tmp_path, peek_card):
     assert back.parameters.G_Pa == 321.0
     assert back.interlayer_full.n_segments == peek_card.interlayer_full.n_segments
     assert back.raw["provenance"] == {"by": "test"}
+
+
+def test_a_written_card_takes_its_interlayer_along(tmp_path, peek_card):
+    """write_card copies the h(x) file beside the card, byte for byte, and the card names the
+    copy: the folder loads after being moved on its own. A card parsed from text (no file of
+    its own) keeps its path, made relative to the folder given."""
+    import shutil
+    from plyfit.io.card import INTERLAYER_COPY, parse_card, write_card as write
+    out = tmp_path / "fit"
+    out.mkdir()
+    fitted = peek_card.with_parameters(peek_card.parameters.replace(G_Pa=321.0))
+    write(fitted, out, "card.fitted.yaml", provenance={"by": "test"})
+    assert (out / INTERLAYER_COPY).read_bytes() == peek_card.interlayer_path().read_bytes()
+    moved = tmp_path / "a" / "b" / "c"
+    shutil.move(str(out), str(moved))
+    back = plyfit.load_card(moved / "card.fitted.yaml")
+    assert back.raw["interlayer"]["file"] == INTERLAYER_COPY and back.parameters.G_Pa == 321.0
+    assert np.array_equal(back.interlayer_full.h_m, peek_card.interlayer_full.h_m)
+    text_card = parse_card(peek_card.to_yaml(), source="<text>", base_dir=peek_card.path.parent)
+    assert text_card.interlayer_path() is None
+    other = tmp_path / "other"
+    other.mkdir()
+    write(text_card, other, "card.yaml", relative_to=other)
+    assert not (other / INTERLAYER_COPY).exists()
+    assert yaml.safe_load((other / "card.yaml").read_text())["interlayer"]["file"] == \
+        peek_card.raw["interlayer"]["file"]
 
 
 def _set(path, value):

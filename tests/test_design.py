@@ -310,8 +310,7 @@ def test_recordings_are_found_from_any_folder(fit_dir, tmp_path, monkeypatch):
     fj = json.loads((fit_dir / "fit.json").read_text())
     for row in fj["recordings"]:
         assert Path(row["path"]).is_absolute() and Path(row["path"]).samefile(row["file"])
-    moved = fit_dir.parent / "fit_copy"          # the same depth: the card's relative h(x) path holds
-    shutil.rmtree(moved, ignore_errors=True)
+    moved = tmp_path / "elsewhere" / "deeper" / "fit_copy"   # the folder alone: its card takes its h(x)
     shutil.copytree(fit_dir, moved)
     for row in fj["recordings"]:
         row["file"] = "data/" + Path(row["file"]).name      # relative to a folder we are not in

@@ -28,6 +28,7 @@ import numpy as np
 
 from .. import __version__
 from ..fit.outputs import write_fit_outputs
+from ..io.card import write_card
 from ..io.inputs import file_sha256
 from ..io.jsonio import plain as _clean
 from ..fit.uncertainty import UNCERTAINTY_METHOD
@@ -185,10 +186,10 @@ def campaign_document(out: CampaignResult, *, command: str | None = None, date: 
     return _clean(doc)
 
 
-def campaign_card(out: CampaignResult, *, target: Path, command: str | None = None,
-                  date: str | None = None) -> str | None:
-    """card.campaign.yaml: the base card at T_ref with the temperature_laws block (validated by
-    reading it back through the card loader)."""
+def campaign_card(out: CampaignResult, *, command: str | None = None,
+                  date: str | None = None) -> tuple | None:
+    """card.campaign.yaml's card and provenance block: the base card at T_ref with the
+    temperature_laws block (validated by reading it back through the card loader)."""
     if out.joint is None:
         return None
     camp = out.campaign
@@ -207,7 +208,7 @@ def campaign_card(out: CampaignResult, *, target: Path, command: str | None = No
                    "campaign": {"file": str(camp.path), "sha256": file_sha256(camp.path)},
                    "card": {"file": str(camp.card_path), "sha256": file_sha256(camp.card_path)},
                    "seed": out.settings.get("seed"), "campaign_json": "campaign.json"})
-    return card.to_yaml(relative_to=target, provenance=prov)
+    return card, prov
 
 
 def laws_csv(doc: dict) -> str:
@@ -291,8 +292,8 @@ def write_campaign_outputs(stage: Path, out: CampaignResult, *, target: Path, co
     (stage / "conditions.csv").write_text(conditions_csv(doc), encoding="utf-8")
     if out.joint is not None:
         (stage / "laws.csv").write_text(laws_csv(doc), encoding="utf-8")
-        text = campaign_card(out, target=target, command=command, date=date)
-        (stage / "card.campaign.yaml").write_text(text, encoding="utf-8")
+        card, prov = campaign_card(out, command=command, date=date)
+        write_card(card, stage, "card.campaign.yaml", provenance=prov, relative_to=target)
         jp = joint_predictor(JointJob([camp.conditions[i].card for i in out.series],
                                       [out.recordings[i] for i in out.series],
                                       [camp.conditions[i].temperature_C for i in out.series], out.laws,

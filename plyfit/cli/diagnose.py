@@ -10,6 +10,7 @@ from typing import List, Optional
 import typer
 
 from ..errors import UsageError
+from ..io.card import write_card
 from ..io.outputs import OutputDir
 from .loading import (ColumnsOption, EncodingOption, HeaderRowOption, LoadOptions, RateOption,
                       SkipRowsOption, TemperatureOption, UnitsRowOption, load_card_for_command,
@@ -30,7 +31,7 @@ def _command_line(card_path, recordings, out, workers, max_effects, seed, effect
     return " ".join(shlex.quote(p) for p in parts)
 
 
-def _card_with_effects(card, result, effects, *, target, provenance_block) -> str:
+def _card_with_effects(card, result, effects):
     """The fitted card plus an ``effects:`` block with the fitted effect parameters."""
     import copy
     from dataclasses import replace
@@ -42,7 +43,7 @@ def _card_with_effects(card, result, effects, *, target, provenance_block) -> st
     if effects:
         raw["effects"] = {n: {p: float(result.values[p]) for p in get_effect(n).parameter_names}
                           for n in effects}
-    return replace(fitted, raw=raw).to_yaml(relative_to=target, provenance=provenance_block)
+    return replace(fitted, raw=raw)
 
 
 @app.command("diagnose")
@@ -153,9 +154,8 @@ def _write_outputs(stage: Path, diag, card, *, card_path, out, command, loading_
     write_fit_figures(stage, diag.final_result, diag.final_model, title=card.name, fmt=fig_format)
     prov = provenance(diag.final_result, diag.final_model, card_path=str(card_path), command=command)
     prov["diagnosis"] = "diagnosis.json"
-    (stage / "card.fitted.yaml").write_text(
-        _card_with_effects(card, diag.final_result, doc["final"]["effects"], target=out,
-                           provenance_block=prov), encoding="utf-8")
+    write_card(_card_with_effects(card, diag.final_result, doc["final"]["effects"]), stage,
+               "card.fitted.yaml", provenance=prov, relative_to=out)
     (stage / "diagnosis.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     with reproducible_files():
         plot_diagnosis(diag, figure_path(stage / "diagnosis.png", fig_format), title=card.name)

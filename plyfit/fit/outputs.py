@@ -10,6 +10,7 @@
 ``DIR/parameters.csv``    one row per parameter: value, stderr, 95 % interval, flags and, with
                           ``--interlayer-bootstrap``, the total interval (ci95_total_low/high)
 ``DIR/card.fitted.yaml``  the input card with the fitted values and a ``provenance:`` block
+``DIR/interlayer.csv``    a copy of the card's h(x) file, which card.fitted.yaml names
 ``DIR/curves.csv``        long format: file, rate_mm_min, displacement_mm, measured_kPa,
                           model_kPa, residual_kPa (on the fit grid)
 ``DIR/fit.png``           measured replicate mean +- 1 s.d. and the model dashed (Fig. 8)
@@ -28,6 +29,7 @@ from typing import Sequence
 
 from .. import __version__
 from . import FitResult
+from ..io.card import write_card
 from ..io.inputs import file_sha256
 from ..io.loaders import is_stdin
 from ..io.jsonio import plain as _clean  # one cleaner for fit.json, diagnosis.json and cards
@@ -164,7 +166,9 @@ def write_fit_outputs(stage: Path, result: FitResult, predictor, *, card_path: s
                       loading_warnings: Sequence[str] = (), plots: bool = True) -> dict:
     """Write the six files into ``stage`` (an :class:`~plyfit.io.outputs.OutputDir` staging folder).
 
-    ``target`` is the final folder: the fitted card's interlayer path is made relative to it.
+    The fitted card takes a copy of its h(x) file with it (:func:`plyfit.io.card.write_card`);
+    ``target`` is the final folder, which a card without an h(x) file of its own names its
+    interlayer path from.
     Returns the fit.json document.
     """
     stage = Path(stage)
@@ -176,11 +180,9 @@ def write_fit_outputs(stage: Path, result: FitResult, predictor, *, card_path: s
     (stage / "curves.csv").write_text(curves_csv(result, predictor), encoding="utf-8")
     card = getattr(predictor, "card", None)
     if card is not None:
-        fitted = card.with_parameters(result.parameters())
-        text = fitted.to_yaml(relative_to=target if target is not None else stage,
-                              provenance=provenance(result, predictor, card_path=card_path,
-                                                    command=command, date=date))
-        (stage / "card.fitted.yaml").write_text(text, encoding="utf-8")
+        write_card(card.with_parameters(result.parameters()), stage, "card.fitted.yaml",
+                   provenance=provenance(result, predictor, card_path=card_path, command=command, date=date),
+                   relative_to=target if target is not None else stage)
     if plots:
         from .plots import plot_fit, plot_residuals
         title = getattr(card, "name", None)

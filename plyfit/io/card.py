@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import os
+import shutil
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -103,10 +104,20 @@ class Card:
         raw["parameters"] = params.as_dict()
         return replace(self, parameters=params, raw=raw)
 
-    def to_yaml(self, *, relative_to: Path | None = None, provenance: dict | None = None) -> str:
-        """The card as YAML; the interlayer path is rewritten to stay valid from ``relative_to``."""
+    def interlayer_path(self) -> Path | None:
+        """The h(x) file the card names, absolute; None for a card parsed from text alone."""
+        if self.path is None:
+            return None
+        return (self.path.parent / self.raw["interlayer"]["file"]).resolve()
+
+    def to_yaml(self, *, relative_to: Path | None = None, provenance: dict | None = None,
+                interlayer_file: str | None = None) -> str:
+        """The card as YAML; the interlayer path is rewritten to stay valid from ``relative_to``,
+        or set to ``interlayer_file`` (a file written beside the card, :func:`write_card`)."""
         raw = copy.deepcopy(self.raw)
-        if self.path is not None and relative_to is not None:
+        if interlayer_file is not None:
+            raw["interlayer"]["file"] = interlayer_file
+        elif self.path is not None and relative_to is not None:
             inter_abs = (self.path.parent / raw["interlayer"]["file"]).resolve()
             try:
                 rel = os.path.relpath(inter_abs, Path(relative_to).resolve())
@@ -116,6 +127,26 @@ class Card:
         if provenance is not None:
             raw["provenance"] = provenance
         return yaml.safe_dump(plain(raw), sort_keys=False, allow_unicode=True)
+
+
+#: The copy of its h(x) file that a card written into an output folder takes with it.
+INTERLAYER_COPY = "interlayer.csv"
+
+
+def write_card(card: Card, folder: Path, name: str, *, provenance: dict | None = None,
+               relative_to: Path | None = None) -> None:
+    """Write ``card`` as ``folder/name`` with a copy of its h(x) file beside it
+    (:data:`INTERLAYER_COPY`), which the written card names: the folder holds all the card
+    needs and can be moved or sent on its own. A card without a file of its own (parsed from
+    text) keeps its interlayer path, made valid from ``relative_to``."""
+    folder = Path(folder)
+    src = card.interlayer_path()
+    if src is not None and src.is_file():
+        shutil.copyfile(src, folder / INTERLAYER_COPY)
+        text = card.to_yaml(provenance=provenance, interlayer_file=INTERLAYER_COPY)
+    else:
+        text = card.to_yaml(provenance=provenance, relative_to=relative_to)
+    (folder / name).write_text(text, encoding="utf-8")
 
 
 def load_card(path: str | os.PathLike) -> Card:
