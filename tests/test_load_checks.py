@@ -209,6 +209,16 @@ def test_noisy_motion_to_the_last_sample_is_not_cut():
         rec = parse_recording(v1(t, d, f, sliding_rate_mm_min=rate), source="x.csv")
         assert rec.time_s.size == t.size
         assert not any("ignored" in w for w in rec.warnings), rec.warnings
+    # 2 mm/min at 50 Hz through a 1 um encoder with 0.5 um noise: 0.7 um a sample, so the last
+    # samples often read alike; that is no rest, wherever the record ends
+    from plyfit.io.onset import motion_end
+    t = np.arange(0.0, 180.0 + 1e-9, 0.02)
+    for k in range(10):
+        d = np.round((2.0 / 60.0 * t + rng.normal(0.0, 0.5e-3, t.size)) * 1000.0) / 1000.0
+        assert [e for e in range(t.size - 8, t.size + 1) if motion_end(t[:e], d[:e]) is not None] == []
+    # ... and a rest of 1 s at its end is one
+    d = np.concatenate([d, np.full(50, d[-1])])
+    assert motion_end(np.arange(d.size) * 0.02, d) == pytest.approx(t[-1], abs=0.05)
 
 
 @pytest.mark.parametrize("rest_s", [0.0, 2.0])

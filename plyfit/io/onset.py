@@ -27,6 +27,8 @@ ONSET_SNAP = 1e-3          # of the local sample interval
 # moves at less than END_REST_SHARE of the rate before it.
 END_REST_SHARE = 0.1
 END_MIN_AT_REST = 2
+END_REST_NOISE = 10.0
+END_REST_TRAVEL = 1e-3
 
 # Varying-rate test: the travel between VARYING_FROM and VARYING_TO (after any start-up
 # ramp, before any stop) is cut into VARYING_PIECES equal pieces of displacement; the test
@@ -140,8 +142,9 @@ def motion_end(time_s: np.ndarray, displacement_mm: np.ndarray) -> float | None:
     A hinge d = c - V max(0, t_s - t) (moving at V up to t_s, at rest after) is fitted to
     the samples from the last ONSET_WINDOW of the travel to the end of the record. The ply is
     taken to be at rest after t_s when at least END_MIN_AT_REST samples follow it and their
-    least-squares slope is below END_REST_SHARE of V; a record that moves on to its last
-    sample gives None. Like :func:`motion_onset` this looks at a share of the travel, not at a
+    least-squares slope is below END_REST_SHARE of V, and when at V the ply would have moved
+    by more than END_REST_NOISE times the hinge's noise and END_REST_TRAVEL of the travel in
+    that time; a record that moves on to its last sample gives None. Like :func:`motion_onset` this looks at a share of the travel, not at a
     number of samples, so it does not depend on the sampling rate.
     """
     t = np.asarray(time_s, float)
@@ -172,6 +175,13 @@ def motion_end(time_s: np.ndarray, displacement_mm: np.ndarray) -> float | None:
     v_move = np.polyfit(t[moving], d[moving], 1)[0]
     v_rest = np.polyfit(t[rest], d[rest], 1)[0]
     if v_move <= 0 or abs(v_rest) >= END_REST_SHARE * v_move:
+        return None
+    # A rest must be long enough to be told from a slow motion under d's noise and resolution:
+    # at the rate before it the ply would have moved by END_REST_NOISE times the hinge's noise
+    # and END_REST_TRAVEL of the travel (two samples alike at 2 mm/min and a 1 um encoder are
+    # not a rest).
+    sd = float(np.sqrt(_hinge_sse(tau, y, np.array([tau_s]))[0][0] / max(tau.size - 3, 1)))
+    if v_move * (t[-1] - t_s) < max(END_REST_NOISE * sd, END_REST_TRAVEL * travel):
         return None
     return float(t_s)
 
