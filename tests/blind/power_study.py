@@ -18,6 +18,9 @@ partial run already gives every curve a point per size.
   The size detected 80 % of the time is interpolated linearly in the relative size.
   The baseline RMSE relative to the clean series' median says how large the misfit is that a
   refit of G, k_min, a, m leaves.
+* Another test plan (``--plan 10x2,50x2,100x2 --travel 4``): every series is made on it
+  instead of the generator's (5 mm/min x3, 25 x3, 40 x1, 60 x1, 125 x3 over 5 mm), to see
+  whether the rules hold on plans they were not designed on. Use a separate ``--out`` file.
 """
 from __future__ import annotations
 
@@ -32,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from tests.blind.generator import CATALOGUE, SIZE_RANGES, SeriesSpec, size_at  # noqa: E402
-from tests.blind.run_blind import diagnose_spec, verdict_ok  # noqa: E402
+from tests.blind.run_blind import diagnose_spec, on_plan, parse_plan, verdict_ok  # noqa: E402
 
 N_CLEAN = 24
 SIZES = (0.1, 0.3, 0.5, 0.7, 0.9)
@@ -69,7 +72,7 @@ def wilson(k: int, n: int) -> tuple[float, float]:
 
 
 def run(out: Path, workers: int, limit: int | None, tag: str | None = None, only: str | None = None,
-        n_clean: int = N_CLEAN) -> None:
+        n_clean: int = N_CLEAN, plan: tuple | None = None, travel_mm: float | None = None) -> None:
     done = set()
     if out.exists():
         done = {json.loads(line)["label"] for line in out.read_text().splitlines() if line.strip()}
@@ -80,6 +83,7 @@ def run(out: Path, workers: int, limit: int | None, tag: str | None = None, only
     for eff, u, spec in jobs:
         if spec.label() in done:
             continue
+        spec = on_plan(spec, plan, travel_mm)
         r = diagnose_spec(spec, workers=workers)
         r["ok"], r["rule"] = verdict_ok(r)
         r["effect"], r["relative_size"] = eff, u
@@ -201,11 +205,15 @@ def main(argv=None) -> int:
     ap.add_argument("--tag", default=None, help="recorded in every line (e.g. the commit of the code)")
     ap.add_argument("--clean", type=int, default=N_CLEAN,
                     help=f"clean series for the false-alarm rate (default {N_CLEAN}; seeds 1000+)")
+    ap.add_argument("--plan", default=None,
+                    help="another test plan for every series, e.g. 10x2,50x2,100x2 (rate mm/min x replicates)")
+    ap.add_argument("--travel", type=float, default=None, help="another travel in mm for every series")
     a = ap.parse_args(argv)
     if a.summarise:
         print(summarise(Path(a.summarise)))
         return 0
-    run(Path(a.out), a.workers, a.limit, a.tag, a.only, a.clean)
+    run(Path(a.out), a.workers, a.limit, a.tag, a.only, a.clean,
+        parse_plan(a.plan) if a.plan else None, a.travel)
     print(summarise(Path(a.out)))
     return 0
 

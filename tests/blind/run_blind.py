@@ -3,6 +3,7 @@
     python tests/blind/run_blind.py                  # the 13 mixed cases, --workers 2 each
     python tests/blind/run_blind.py --only clean-ar1,stick_slip --json out.json
     python tests/blind/run_blind.py --seed-offset 50     # a fresh realisation of the same cases
+    python tests/blind/run_blind.py --plan 10x2,50x2,100x2 --travel 4   # on another test plan
 
 The mixed cases (``MIXED``): two clean series (one per noise family), nine single effects at
 sizes where they matter, one pair (slack with contact-area loss) and one oscillating misfit
@@ -12,6 +13,7 @@ v1 CSV files by the generator and read back by plyfit's loader, as a user's file
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -49,6 +51,22 @@ MIXED = [
 ]
 
 
+def parse_plan(text: str) -> tuple:
+    """``"10x2,50x2,100x2"`` -> ((10.0, 2), (50.0, 2), (100.0, 2)): rate in mm/min x replicates."""
+    plan = []
+    for tok in text.split(","):
+        rate, _, n = tok.strip().partition("x")
+        plan.append((float(rate), int(n or 1)))
+    if not plan or any(r <= 0 or n < 1 for r, n in plan):
+        raise SystemExit(f"--plan: expected RATExN[,RATExN...] with rate > 0 and N >= 1, got {text!r}")
+    return tuple(plan)
+
+
+def on_plan(spec: SeriesSpec, plan: tuple | None, travel_mm: float | None) -> SeriesSpec:
+    changes = {k: v for k, v in (("plan", plan), ("travel_mm", travel_mm)) if v is not None}
+    return dataclasses.replace(spec, **changes) if changes else spec
+
+
 def card_path(material: str) -> Path:
     return ROOT / "configs" / ("c_peek.yaml" if material == "C/PEEK" else "c_lmpaek.yaml")
 
@@ -76,7 +94,8 @@ def diagnose_spec(spec: SeriesSpec, workers: int = 2, **kw) -> dict:
 def summarise(doc: dict, spec: SeriesSpec, seconds: float) -> dict:
     return {"label": spec.label(), "hidden": sorted(spec.effects), "size": spec.effects,
             "seed": spec.seed, "noise": spec.noise, "hx": spec.hx, "pre_motion": spec.pre_motion,
-            "material": spec.material, "verdict": doc["verdict"],
+            "material": spec.material, "plan": [list(x) for x in spec.plan], "travel_mm": spec.travel_mm,
+            "verdict": doc["verdict"],
             "findings": [f["effect"] for f in doc["findings"]],
             "finding_parameters": [{k: v.get("value") for k, v in f["parameters"].items()} for f in doc["findings"]],
             "ambiguous": [c["effects"] for c in doc.get("ambiguous") or []],
@@ -103,7 +122,11 @@ def verdict_ok(r: dict) -> tuple[bool, str]:
     if len(hidden) > 1:
         return (set(hidden) <= named and r["verdict"] in ("explained", "ambiguous"), "pair: both named")
     h = hidden[0]
-    first_ok = bool(r["findings"]) and (r["findings"][0] == h or h in named)
+    # named first, or among the findings, or among the `ambiguous` candidates -- also when the
+    # first candidate is the card's h(x) of another shape (no effects), which leaves
+    # `findings` empty (README, "Mixed cases")
+    first_ok = ((bool(r["findings"]) and (r["findings"][0] == h or h in named))
+                or (r["verdict"] == "ambiguous" and h in named))
     if h in CONFOUNDED:
         honest = (not r["findings"]) and h in r["not_identifiable"]
         return (first_ok or honest, "confounded: named, or not_identifiable without a wrong name")
@@ -117,11 +140,16 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, help="write the per-series results here")
     ap.add_argument("--seed-offset", type=int, default=0,
                     help="add this to every case's seed: a fresh realisation of the same cases")
+    ap.add_argument("--plan", default=None,
+                    help="another test plan for every case, e.g. 10x2,50x2,100x2 (rate mm/min x replicates)")
+    ap.add_argument("--travel", type=float, default=None, help="another travel in mm for every case")
     a = ap.parse_args(argv)
+    plan = parse_plan(a.plan) if a.plan else None
     cases = [c for c in MIXED if not a.only or c[0] in a.only.split(",")]
     results = []
     for label, kw in cases:
-        r = diagnose_spec(SeriesSpec(**{**kw, "seed": kw["seed"] + a.seed_offset}), workers=a.workers)
+        spec = on_plan(SeriesSpec(**{**kw, "seed": kw["seed"] + a.seed_offset}), plan, a.travel)
+        r = diagnose_spec(spec, workers=a.workers)
         ok, rule = verdict_ok(r)
         r["ok"], r["case"] = ok, label
         results.append(r)
