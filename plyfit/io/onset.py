@@ -67,6 +67,15 @@ def _hinge_sse(t: np.ndarray, y: np.ndarray, t0: np.ndarray) -> tuple[np.ndarray
     return sse, c
 
 
+def _snap(t: np.ndarray, t0: float) -> float:
+    """A corner within ONSET_SNAP of a sample interval from a sample is that sample."""
+    k = int(np.clip(np.searchsorted(t, t0), 1, t.size - 1))
+    near = k - 1 if t0 - t[k - 1] <= t[k] - t0 else k
+    if abs(t0 - t[near]) <= ONSET_SNAP * (t[k] - t[k - 1]):
+        return float(t[near])
+    return float(t0)
+
+
 def _refined_min(cost, grid: np.ndarray) -> tuple[float, float]:
     """Minimum (x, f) of a scalar ``cost`` (vectorised) on ``grid``, refined around the best."""
     values = cost(grid)
@@ -126,10 +135,7 @@ def motion_onset(time_s: np.ndarray, displacement_mm: np.ndarray,
                          grid)
     # A corner within ONSET_SNAP of a sample interval from a sample is that sample (rounding
     # of d in the file moves it by that little); at the first sample: moving from the start.
-    k = int(np.clip(np.searchsorted(t, t0), 1, t.size - 1))
-    near = k - 1 if t0 - t[k - 1] <= t[k] - t0 else k
-    if abs(t0 - t[near]) <= ONSET_SNAP * (t[k] - t[k - 1]):
-        t0 = float(t[near])
+    t0 = _snap(t, t0)
     if t0 <= t[0]:
         return Onset(float(t[0]), float(d[0]))
     d0 = float(_hinge_sse(tw, dw, np.array([t0]))[1][0])
@@ -164,10 +170,7 @@ def motion_end(time_s: np.ndarray, displacement_mm: np.ndarray) -> float | None:
     grid = np.linspace(float(tau[END_MIN_AT_REST]), float(tau[-3]), ONSET_GRID)
     tau_s, _ = _refined_min(lambda x: _hinge_sse(tau, y, x)[0], grid)
     t_s = -tau_s
-    k = int(np.clip(np.searchsorted(t, t_s), 1, t.size - 1))
-    near = k - 1 if t_s - t[k - 1] <= t[k] - t_s else k
-    if abs(t_s - t[near]) <= ONSET_SNAP * (t[k] - t[k - 1]):   # on a sample, as in motion_onset
-        t_s = float(t[near])
+    t_s = _snap(t, t_s)
     rest = t > t_s
     moving = (t >= tw[0]) & (t <= t_s)
     if rest.sum() < END_MIN_AT_REST or moving.sum() < 2:
@@ -197,9 +200,7 @@ def return_start(time_s: np.ndarray, displacement_mm: np.ndarray, i_peak: int, i
     if tw.size < 5:
         return int(i_below)
     t_r, _ = _refined_min(lambda x: _hinge_sse(tw, dw, x)[0], np.linspace(tw[0], tw[-3], ONSET_GRID))
-    k = int(np.searchsorted(t, t_r, side="right"))      # first sample after the corner
-    if k < t.size and t[k] - t_r <= ONSET_SNAP * (t[k] - t[k - 1]):
-        k += 1                                            # a corner on a sample keeps that sample
+    k = int(np.searchsorted(t, _snap(t, t_r), side="right"))   # first sample after the corner
     return int(min(max(k, i_peak + 1), i_below))
 
 
