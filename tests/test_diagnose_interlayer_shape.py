@@ -96,3 +96,11 @@ def test_structured_misfit_the_shape_removes_is_described(peek_card):
     u = doc["unexplained"][0]
     assert u["interlayer_shape"]["parameters"][PARAMETER] == pytest.approx(0.5, abs=0.03)
     assert "narrower" in u["note"] and "measure the specimens' h(x)" in u["note"]
+    # the candidates that came closest: refitted, rejected, each with its reasons, best first
+    rejected = [a for st in doc["selection"] for a in st.get("assessments", []) if not a["accepted"]]
+    near = u.get("closest_candidates", [])
+    assert len(near) <= 2 and [c["delta_aicc"] for c in near] == sorted(c["delta_aicc"] for c in near)
+    for c in near:
+        same = [a for a in rejected if a["effect"] == "+".join(c["effects"])]
+        assert c["delta_aicc"] == min(a["delta_aicc_eff"] for a in same) < 0
+        assert c["rejected_because"] and c["rejected_because"] in [a["rejected_because"] for a in same]

@@ -10,7 +10,9 @@ Verdict (decided here):
   fails the adequacy test (:mod:`plyfit.diagnose.adequacy`: structure along displacement such
   as an oscillation, a small misfit consistent over many cells). ``unexplained`` describes
   the residual (first entry: periodic or not, period, amplitude, where it starts, which
-  rates) and lists the significant cells. Findings accepted on the way are kept (they did
+  rates; ``closest_candidates``: the refitted candidates that came closest, with why they
+  were rejected, and a note when only the delta AICc on a small effective sample size kept
+  one out) and lists the significant cells. Findings accepted on the way are kept (they did
   explain part of the misfit).
 * ``ambiguous`` -- no structured misfit is left, but rival explanations fit about equally
   (:func:`_rivals`: delta AIC within :data:`AMBIGUITY_DAIC`, held-out RMSE within
@@ -1008,12 +1010,39 @@ def _verdict(run: _Run, loc: _Located, sel: _Selected, final_res, final_map, fin
             unexplained[0]["note"] = (unexplained[0].get("note", "") + f"; an h(x) "
                                       f"{interlayer_shape.words(shape['log_spread'])} fits it at noise level "
                                       "(interlayer_shape): measure the specimens' h(x)")
+        near = _closest_rejected(sel)
+        if near and unexplained:
+            unexplained[0]["closest_candidates"] = near
+            top = near[0]
+            if all(r.startswith("delta AICc") for r in top["rejected_because"]):
+                unexplained[0]["note"] = (
+                    unexplained[0].get("note", "") + f"; closest: {' + '.join(top['effects'])} (RMSE "
+                    f"{sel.current['rmse_kPa']:.3g} -> {top['rmse_kPa']:.3g} kPa), rejected only by delta AICc "
+                    f"{top['delta_aicc']:.1f} > {select.DELTA_AIC_MAX:g} on an effective sample size of "
+                    f"{top['n_eff']:.3g}: more recordings (other rates, more replicates) would decide")
         for c in sorted(final_map.significant, key=lambda c: -abs(c.z)):
             d = c.as_dict()
             d["note"] = ("structured misfit that no effect of the catalogue explains "
                          "(screened and refitted candidates failed the acceptance criteria)")
             unexplained.append(d)
     return verdict, findings, unexplained, ambiguous, separating, adq
+
+
+#: How many of the rejected candidates an ``unexplained`` verdict names (closest first).
+CLOSEST_SHOWN = 2
+
+
+def _closest_rejected(sel: _Selected) -> list[dict]:
+    """The refitted candidates that came closest without being accepted, best delta AICc first:
+    those that improved the fit at all (delta AICc < 0), at most CLOSEST_SHOWN, each with its
+    effects, RMSE, delta AICc, effective sample size and why it was rejected."""
+    rows = [a for step in sel.steps for a in step.get("assessments", [])
+            if not a.get("accepted") and a.get("delta_aicc_eff") is not None and a["delta_aicc_eff"] < 0]
+    rows.sort(key=lambda a: a["delta_aicc_eff"])
+    rows = [a for i, a in enumerate(rows) if a["effect"] not in {b["effect"] for b in rows[:i]}]
+    return [{"effects": a["effect"].split("+"), "rmse_kPa": a["rmse_kPa_after"],
+             "delta_aicc": a["delta_aicc_eff"], "n_eff": a["n_eff_common"],
+             "rejected_because": list(a["rejected_because"])} for a in rows[:CLOSEST_SHOWN]]
 
 
 def _document(run: _Run, state0, loc: _Located, sel: _Selected, not_ident, findings, final_res,
