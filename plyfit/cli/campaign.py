@@ -41,7 +41,7 @@ def _summary(doc: dict, out) -> str:
         lines.append(f"  pressure at {row['temperature_C']:g} C: "
                      + (f"significant trend of {', '.join(sig)}" if sig else "no significant trend"))
     if out is not None:
-        lines.append(f"wrote {out}/: campaign.json card.campaign.yaml laws.csv conditions.csv curves.csv "
+        lines.append(f"wrote {out}/: campaign.json card.campaign.yaml interlayer.csv laws.csv conditions.csv curves.csv "
                      "laws.png joint.png held_out.png conditions/")
     return "\n".join(lines) + "\n"
 

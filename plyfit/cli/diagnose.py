@@ -125,7 +125,7 @@ def diagnose_cmd(
         sys.stdout.write(summary_text(doc))
         f = fig_format
         sys.stdout.write(f"wrote {out}/: diagnosis.json diagnosis.{f} fit.json parameters.csv "
-                         f"card.fitted.yaml curves.csv fit.{f} residuals.{f} ({diag.seconds:.1f} s)\n")
+                         f"card.fitted.yaml interlayer.csv curves.csv fit.{f} residuals.{f} ({diag.seconds:.1f} s)\n")
 
 
 def _chosen_effects(effects: str | None) -> list[str] | None:

@@ -86,7 +86,7 @@ def _summary(doc: dict, out: Path, fig_format: str = "png") -> str:
         held = "; ".join(f"{_group_name(r)} {_fmt(r['rmse_kPa'])} kPa "
                          f"(in joint fit {_fmt(r['rmse_kPa_in_joint_fit'])})" for r in doc["leave_one_rate_out"])
         lines.append(f"  leave-one-rate-out RMSE: {held}")
-    lines.append(f"wrote {out}/: fit.json parameters.csv card.fitted.yaml curves.csv fit.{fig_format} "
+    lines.append(f"wrote {out}/: fit.json parameters.csv card.fitted.yaml interlayer.csv curves.csv fit.{fig_format} "
                  f"residuals.{fig_format} "
                  f"({m['seconds']:.1f} s, {m['n_evaluations']} model evaluations)")
     return "\n".join(lines) + "\n"
