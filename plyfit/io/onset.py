@@ -150,8 +150,9 @@ def motion_end(time_s: np.ndarray, displacement_mm: np.ndarray) -> float | None:
     taken to be at rest after t_s when at least END_MIN_AT_REST samples follow it and their
     least-squares slope is below END_REST_SHARE of V, and when at V the ply would have moved
     by more than END_REST_NOISE times the hinge's noise and END_REST_TRAVEL of the travel in
-    that time; a record that moves on to its last sample gives None. Like :func:`motion_onset` this looks at a share of the travel, not at a
-    number of samples, so it does not depend on the sampling rate.
+    that time; a record that moves on to its last sample gives None. Like
+    :func:`motion_onset` this looks at a share of the travel, not at a number of samples, so
+    it does not depend on the sampling rate.
     """
     t = np.asarray(time_s, float)
     d = np.asarray(displacement_mm, float)
@@ -169,8 +170,7 @@ def motion_end(time_s: np.ndarray, displacement_mm: np.ndarray) -> float | None:
     tau, y = -tw[::-1], dw[::-1]
     grid = np.linspace(float(tau[END_MIN_AT_REST]), float(tau[-3]), ONSET_GRID)
     tau_s, _ = _refined_min(lambda x: _hinge_sse(tau, y, x)[0], grid)
-    t_s = -tau_s
-    t_s = _snap(t, t_s)
+    t_s = _snap(t, -tau_s)
     rest = t > t_s
     moving = (t >= tw[0]) & (t <= t_s)
     if rest.sum() < END_MIN_AT_REST or moving.sum() < 2:
