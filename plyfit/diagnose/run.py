@@ -463,7 +463,8 @@ def _selection_step(run: _Run, loc: _Located, sel: _Selected, step: int, loro_cu
     top = select.promising(scr)
     run.tick(f"screening {step + 1}", 1, 1)
     run.lap("screening")
-    record = {"step": step + 1, "flagged_cells": [c.as_dict() for c in (continuation or cur_map.significant)],
+    record = {"step": step + 1, "rmse_kPa_before": current.get("rmse_kPa"),
+              "flagged_cells": [c.as_dict() for c in (continuation or cur_map.significant)],
               **({"continuation": f"no significant cell left; cells whose residual still leans by >= "
                                   f"{CONTINUE_Z:g} standard errors"} if continuation else {}),
               "flagged_by_omnibus": [{"rate_mm_min": r, "phase": p} for r, p in flagged
@@ -1017,7 +1018,7 @@ def _verdict(run: _Run, loc: _Located, sel: _Selected, final_res, final_map, fin
             if all(r.startswith("delta AICc") for r in top["rejected_because"]):
                 unexplained[0]["note"] = (
                     unexplained[0].get("note", "") + f"; closest: {' + '.join(top['effects'])} (RMSE "
-                    f"{sel.current['rmse_kPa']:.3g} -> {top['rmse_kPa']:.3g} kPa), rejected only by delta AICc "
+                    f"{top['rmse_kPa_before']:.3g} -> {top['rmse_kPa']:.3g} kPa), rejected only by delta AICc "
                     f"{top['delta_aicc']:.1f} > {select.DELTA_AIC_MAX:g} on an effective sample size of "
                     f"{top['n_eff']:.3g}: more recordings (other rates, more replicates) would decide")
         for c in sorted(final_map.significant, key=lambda c: -abs(c.z)):
@@ -1036,11 +1037,13 @@ def _closest_rejected(sel: _Selected) -> list[dict]:
     """The refitted candidates that came closest without being accepted, best delta AICc first:
     those that improved the fit at all (delta AICc < 0), at most CLOSEST_SHOWN, each with its
     effects, RMSE, delta AICc, effective sample size and why it was rejected."""
-    rows = [a for step in sel.steps for a in step.get("assessments", [])
+    rows = [dict(a, rmse_kPa_before=step.get("rmse_kPa_before")) for step in sel.steps
+            for a in step.get("assessments", [])
             if not a.get("accepted") and a.get("delta_aicc_eff") is not None and a["delta_aicc_eff"] < 0]
     rows.sort(key=lambda a: a["delta_aicc_eff"])
     rows = [a for i, a in enumerate(rows) if a["effect"] not in {b["effect"] for b in rows[:i]}]
-    return [{"effects": a["effect"].split("+"), "rmse_kPa": a["rmse_kPa_after"],
+    return [{"effects": a["effect"].split("+"), "rmse_kPa_before": a["rmse_kPa_before"],
+             "rmse_kPa": a["rmse_kPa_after"],
              "delta_aicc": a["delta_aicc_eff"], "n_eff": a["n_eff_common"],
              "rejected_because": list(a["rejected_because"])} for a in rows[:CLOSEST_SHOWN]]
 
