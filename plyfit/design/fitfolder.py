@@ -15,9 +15,8 @@ from pathlib import Path
 
 from ..errors import UsageError
 from ..fit.predictor import ParameterSpec
-from ..io.inputs import file_sha256
+from ..io.inputs import file_sha256, is_stdin
 from ..io.card import Card, load_card
-from ..io.loaders import is_stdin
 from ..io.recording import Recording
 
 

@@ -30,8 +30,7 @@ from typing import Sequence
 from .. import __version__
 from . import FitResult
 from ..io.card import write_card
-from ..io.inputs import file_sha256
-from ..io.loaders import is_stdin
+from ..io.inputs import file_sha256, is_stdin
 from ..io.jsonio import plain as _clean  # one cleaner for fit.json, diagnosis.json and cards
 
 CONTRACT_KEYS = ("plyfit_version", "card", "recordings", "parameters", "correlation", "metrics",

@@ -118,7 +118,7 @@ class Card:
         if interlayer_file is not None:
             raw["interlayer"]["file"] = interlayer_file
         elif self.path is not None and relative_to is not None:
-            inter_abs = (self.path.parent / raw["interlayer"]["file"]).resolve()
+            inter_abs = self.interlayer_path()
             try:
                 rel = os.path.relpath(inter_abs, Path(relative_to).resolve())
             except ValueError:  # different drives (Windows)
@@ -137,8 +137,9 @@ def write_card(card: Card, folder: Path, name: str, *, provenance: dict | None =
                relative_to: Path | None = None) -> None:
     """Write ``card`` as ``folder/name`` with a copy of its h(x) file beside it
     (:data:`INTERLAYER_COPY`), which the written card names: the folder holds all the card
-    needs and can be moved or sent on its own. A card without a file of its own (parsed from
-    text) keeps its interlayer path, made valid from ``relative_to``."""
+    needs and can be moved or sent on its own. A card whose h(x) file is not at hand keeps its
+    interlayer path: as written for a card parsed from text, rebased to stay valid from
+    ``relative_to`` for a card read from a file (:meth:`Card.to_yaml`)."""
     folder = Path(folder)
     src = card.interlayer_path()
     if src is not None and src.is_file():

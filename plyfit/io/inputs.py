@@ -13,6 +13,17 @@ from pathlib import Path
 import yaml
 
 
+#: The file name that reads standard input, and the name standard input goes by in messages
+#: and in a fit's recordings.
+STDIN_ARG = "-"
+STDIN_NAME = "<stdin>"
+
+
+def is_stdin(name) -> bool:
+    """Whether a recording's name means standard input (``-`` as given, ``<stdin>`` as recorded)."""
+    return str(name) in (STDIN_ARG, STDIN_NAME)
+
+
 def read_input(path: str | os.PathLike, error, *, noun: str, expected: str, text: bool = False):
     """The content of ``path`` (bytes, or UTF-8 text without a BOM when ``text``).
 

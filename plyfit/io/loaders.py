@@ -53,14 +53,10 @@ import pandas as pd
 
 from ..errors import RecordingError, UsageError
 from .consistency import check_header_against_card, check_no_duplicates, check_recordings_agree
-from .inputs import read_input
+from .inputs import STDIN_ARG, STDIN_NAME, is_stdin, read_input
 from .onset import motion_end, motion_onset, return_start, varying_rate_evidence
 from .recording import Recording
 
-#: The file name that reads standard input, and the name standard input goes by in messages
-#: and in a fit's recordings.
-STDIN_ARG = "-"
-STDIN_NAME = "<stdin>"
 MIN_POINTS = 20
 THIN_ABOVE = 50_000
 THIN_TO = 20_000
@@ -213,11 +209,6 @@ class ReadOptions:
             if self.header_row <= self.skip_rows:
                 raise UsageError(f"--header-row {self.header_row} lies within the {self.skip_rows} "
                                  "lines skipped by --skip-rows")
-
-
-def is_stdin(name) -> bool:
-    """Whether a recording's name means standard input (``-`` as given, ``<stdin>`` as recorded)."""
-    return str(name) in (STDIN_ARG, STDIN_NAME)
 
 
 def load_recording(path: str | Path, *, columns: str | dict | None = None,

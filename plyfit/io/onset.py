@@ -169,7 +169,7 @@ def motion_end(time_s: np.ndarray, displacement_mm: np.ndarray) -> float | None:
     # reversed time: y = c + s max(0, tau - tau_s) with tau = -t is the hinge above
     tau, y = -tw[::-1], dw[::-1]
     grid = np.linspace(float(tau[END_MIN_AT_REST]), float(tau[-3]), ONSET_GRID)
-    tau_s, _ = _refined_min(lambda x: _hinge_sse(tau, y, x)[0], grid)
+    tau_s, sse = _refined_min(lambda x: _hinge_sse(tau, y, x)[0], grid)
     t_s = _snap(t, -tau_s)
     rest = t > t_s
     moving = (t >= tw[0]) & (t <= t_s)
@@ -183,7 +183,7 @@ def motion_end(time_s: np.ndarray, displacement_mm: np.ndarray) -> float | None:
     # at the rate before it the ply would have moved by END_REST_NOISE times the hinge's noise
     # and END_REST_TRAVEL of the travel (two samples alike at 2 mm/min and a 1 um encoder are
     # not a rest).
-    sd = float(np.sqrt(_hinge_sse(tau, y, np.array([tau_s]))[0][0] / max(tau.size - 3, 1)))
+    sd = float(np.sqrt(sse / max(tau.size - 3, 1)))
     if v_move * (t[-1] - t_s) < max(END_REST_NOISE * sd, END_REST_TRAVEL * travel):
         return None
     return float(t_s)

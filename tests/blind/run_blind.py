@@ -52,14 +52,15 @@ MIXED = [
 
 
 def parse_plan(text: str) -> tuple:
-    """``"10x2,50x2,100x2"`` -> ((10.0, 2), (50.0, 2), (100.0, 2)): rate in mm/min x replicates."""
-    plan = []
-    for tok in text.split(","):
-        rate, _, n = tok.strip().partition("x")
-        plan.append((float(rate), int(n or 1)))
-    if not plan or any(r <= 0 or n < 1 for r, n in plan):
-        raise SystemExit(f"--plan: expected RATExN[,RATExN...] with rate > 0 and N >= 1, got {text!r}")
-    return tuple(plan)
+    """``--plan`` "10x2,50x2,100x2" -> ((10.0, 2), (50.0, 2), (100.0, 2)): rate in mm/min x
+    replicates; the campaign benchmark's parser (bench_campaign.parse_rates), a bad plan a
+    one-line exit."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_campaign import parse_rates
+    try:
+        return parse_rates(text)
+    except ValueError as exc:
+        raise SystemExit(str(exc).replace("--rates", "--plan")) from None
 
 
 def on_plan(spec: SeriesSpec, plan: tuple | None, travel_mm: float | None) -> SeriesSpec:
